@@ -1,0 +1,173 @@
+//! Typed events: every transition of the engine, with its evidence, on a broadcast channel.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::memory::{TaskId, TaskStatus};
+use crate::outcome::{Decision, Outcome, ReplanScope, StepReport};
+
+/// One engine transition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// Increasing per run.
+    pub seq: u64,
+    /// Time since the run started.
+    pub at: Duration,
+    /// The step it concerns, if any.
+    pub step_id: Option<String>,
+    /// What happened.
+    pub kind: EventKind,
+}
+
+/// What happened, with its evidence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "kebab-case")]
+pub enum EventKind {
+    /// A task began (or resumed).
+    TaskStarted {
+        /// The instruction.
+        instruction: String,
+        /// Whether this continues a journal.
+        resumed: bool,
+    },
+    /// Objects found in the first frame.
+    SceneSurveyed {
+        /// How many objects.
+        objects: usize,
+        /// How many zones.
+        zones: usize,
+    },
+    /// The workflow was set or revised.
+    Planned {
+        /// `None` for the first plan.
+        scope: Option<ReplanScope>,
+        /// The remaining steps, described.
+        steps: Vec<String>,
+        /// What the planner said.
+        message: Option<String>,
+    },
+    /// A step attempt began.
+    StepStarted {
+        /// The step, described.
+        description: String,
+        /// Execution attempt (1 for the first).
+        attempt: u32,
+    },
+    /// The step was grounded into a mask.
+    Grounded {
+        /// Best pick candidate's score.
+        pick_score: f32,
+        /// Pick region pixels.
+        pick_area: usize,
+        /// Place region pixels.
+        place_area: usize,
+        /// Whether this is a repair from where the object is now.
+        repaired: bool,
+        /// Where the mask PNG was stored, if anywhere.
+        artifact: Option<String>,
+    },
+    /// The mask went to review.
+    ReviewRequested {
+        /// Review round (1 for the first).
+        round: u32,
+    },
+    /// The reviewer answered.
+    Reviewed {
+        /// `approve`, `correct`, `reject` or `abort`.
+        verdict: String,
+        /// What they said, for rejections and aborts.
+        feedback: Option<String>,
+    },
+    /// The tracker started on the approved mask.
+    TrackingStarted,
+    /// One chunk of actions ran.
+    ChunkExecuted {
+        /// Actions sent from this chunk.
+        actions: usize,
+        /// Control ticks so far in this execution.
+        ticks: u32,
+        /// Whether any command was clamped by the arm.
+        clamped: bool,
+        /// Whether the tracker had the object on the last frame.
+        tracked: bool,
+    },
+    /// Execution ended and the outcome was verified.
+    Verified {
+        /// The outcome.
+        outcome: Outcome,
+        /// Object-to-place-region IoU.
+        place_iou: f32,
+        /// Object-to-original-pick-region IoU.
+        pick_iou: f32,
+    },
+    /// The engine decided.
+    Decided {
+        /// The decision.
+        decision: Decision,
+        /// Retries used on the step.
+        retries: u32,
+        /// Repairs used on the step.
+        repairs: u32,
+        /// Revisions used in the task.
+        replans: u32,
+    },
+    /// The user said something while the task ran.
+    UserMessage {
+        /// What they said.
+        text: String,
+    },
+    /// The arm was stopped (every exit path).
+    ArmStopped {
+        /// Why.
+        reason: String,
+    },
+    /// The task ended.
+    TaskFinished {
+        /// How.
+        status: TaskStatus,
+    },
+}
+
+/// What a run did, for the CLI, the bench and people.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// The task.
+    pub task_id: TaskId,
+    /// The instruction.
+    pub instruction: String,
+    /// How it ended.
+    pub status: TaskStatus,
+    /// Steps verified done.
+    pub steps_done: usize,
+    /// Steps in the final workflow (done and remaining).
+    pub steps_planned: usize,
+    /// Grasp retries in all.
+    pub retries: u32,
+    /// Mask repairs in all.
+    pub repairs: u32,
+    /// Revisions of the workflow.
+    pub replans: u32,
+    /// Reviews answered with approve.
+    pub approvals: u32,
+    /// Reviews answered with reject.
+    pub rejections: u32,
+    /// Reviews answered with a correction.
+    pub corrections: u32,
+    /// Control ticks in all.
+    pub ticks: u64,
+    /// Wall time of the run.
+    pub wall: Duration,
+    /// Wall time per stage (plan, survey, ground, review, track, execute, verify).
+    pub stage_time: BTreeMap<String, Duration>,
+    /// Every execution report, oldest first.
+    pub reports: Vec<StepReport>,
+}
+
+impl RunSummary {
+    /// Whether the task succeeded.
+    pub fn success(&self) -> bool {
+        self.status == TaskStatus::Succeeded
+    }
+}

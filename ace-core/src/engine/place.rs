@@ -1,0 +1,123 @@
+//! Place geometry in the image: where the picked object's footprint goes for each [`PlaceSpec`].
+//!
+//! The unified mask's place region is the pick region moved to a target point (the paper's
+//! composition). These functions pick that point from grounded regions; they are pure.
+
+use crate::error::{Error, Result};
+use crate::mask::{BinaryMask, PixelPoint};
+use crate::workflow::Relation;
+
+/// Target point next to an anchor: beyond its edge by half the object plus `gap` object widths.
+pub fn relative_point(
+    anchor: &BinaryMask,
+    pick: &BinaryMask,
+    relation: Relation,
+    gap: f32,
+) -> Result<PixelPoint> {
+    let a = anchor
+        .bbox()
+        .ok_or_else(|| Error::perception("the anchor object's region is empty"))?;
+    let p = pick
+        .bbox()
+        .ok_or_else(|| Error::perception("the pick object's region is empty"))?;
+    let c = anchor
+        .centroid()
+        .ok_or_else(|| Error::perception("the anchor object's region is empty"))?;
+    let (aw, ah) = (a.width() as f32, a.height() as f32);
+    let (pw, ph) = (p.width() as f32, p.height() as f32);
+    let point = match relation {
+        Relation::LeftOf => PixelPoint::new(c.x - (aw / 2.0 + pw / 2.0 + gap * pw), c.y),
+        Relation::RightOf => PixelPoint::new(c.x + (aw / 2.0 + pw / 2.0 + gap * pw), c.y),
+        Relation::InFrontOf => PixelPoint::new(c.x, c.y + (ah / 2.0 + ph / 2.0 + gap * ph)),
+        Relation::Behind => PixelPoint::new(c.x, c.y - (ah / 2.0 + ph / 2.0 + gap * ph)),
+    };
+    let (w, h) = anchor.size();
+    if point.x < 0.0 || point.y < 0.0 || point.x >= w as f32 || point.y >= h as f32 {
+        return Err(Error::perception(format!(
+            "a place {relation:?} the anchor falls outside the image at ({:.0}, {:.0})",
+            point.x, point.y
+        )));
+    }
+    Ok(point)
+}
+
+/// A free spot in a zone for the object's footprint: inside the zone and clear of `occupied`,
+/// nearest the zone's centroid; the centroid itself when no spot is free.
+pub fn free_spot_in_zone(
+    zone: &BinaryMask,
+    pick: &BinaryMask,
+    occupied: &[BinaryMask],
+) -> Result<PixelPoint> {
+    let centre = zone
+        .centroid()
+        .ok_or_else(|| Error::perception("the zone's region is empty"))?;
+    let zb = zone
+        .bbox()
+        .ok_or_else(|| Error::perception("the zone's region is empty"))?;
+    let pb = pick
+        .bbox()
+        .ok_or_else(|| Error::perception("the pick object's region is empty"))?;
+    let pick_area = pick.area().max(1);
+    let step = (pb.width().min(pb.height()) / 2).max(1) as usize;
+    let mut candidates = Vec::new();
+    for y in (zb.y0..zb.y1).step_by(step) {
+        for x in (zb.x0..zb.x1).step_by(step) {
+            candidates.push(PixelPoint::new(x as f32, y as f32));
+        }
+    }
+    candidates.sort_by(|a, b| a.distance(&centre).total_cmp(&b.distance(&centre)));
+    for c in candidates.into_iter().take(400) {
+        let footprint = pick.moved_to(c)?;
+        if footprint.area() < pick_area * 9 / 10 {
+            continue; // partly outside the image
+        }
+        let inside = footprint.intersection_area(zone)?;
+        if inside * 10 < footprint.area() * 9 {
+            continue;
+        }
+        let mut clear = true;
+        for o in occupied {
+            if footprint.intersection_area(o)? > 0 {
+                clear = false;
+                break;
+            }
+        }
+        if clear {
+            return Ok(c);
+        }
+    }
+    Ok(centre)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mask::BBox;
+
+    fn rect(x0: u32, y0: u32, x1: u32, y1: u32) -> BinaryMask {
+        BinaryMask::rect(100, 80, BBox { x0, y0, x1, y1 })
+    }
+
+    #[test]
+    fn relative_places_beside_the_anchor() {
+        let anchor = rect(40, 30, 50, 40);
+        let pick = rect(5, 5, 15, 15);
+        let p = relative_point(&anchor, &pick, Relation::RightOf, 0.5).unwrap();
+        assert!((p.x - (44.5 + 5.0 + 5.0 + 5.0)).abs() < 1e-3, "{p:?}");
+        let p = relative_point(&anchor, &pick, Relation::LeftOf, 0.0).unwrap();
+        assert!((p.x - (44.5 - 10.0)).abs() < 1e-3, "{p:?}");
+        assert!(relative_point(&rect(0, 0, 5, 5), &pick, Relation::LeftOf, 1.0).is_err());
+    }
+
+    #[test]
+    fn zone_spot_avoids_occupied() {
+        let zone = rect(0, 0, 40, 20);
+        let pick = rect(60, 60, 70, 70);
+        let first = free_spot_in_zone(&zone, &pick, &[]).unwrap();
+        let taken = pick.moved_to(first).unwrap();
+        let second = free_spot_in_zone(&zone, &pick, &[taken.clone()]).unwrap();
+        let fp = pick.moved_to(second).unwrap();
+        assert_eq!(fp.intersection_area(&taken).unwrap(), 0);
+        assert_eq!(fp.intersection_area(&zone).unwrap(), fp.area());
+    }
+}

@@ -1,0 +1,47 @@
+//! # ace-core
+//!
+//! Types, traits and the closed-loop workflow engine of ACE (Agentic Control for Embodied
+//! manipulation). A planner turns an instruction into a workflow of sub-goals; each sub-goal is
+//! grounded into one unified 8-bit [`GoalMask`] (127 pick, 255 place), shown to a human, tracked
+//! and executed by a task-agnostic vision-action policy on an arm; the outcome is verified by mask
+//! overlap and the engine advances, retries, repairs the mask or replans.
+//!
+//! Labs depend on this crate to write backends: implement a trait from [`traits`], register a
+//! factory in a [`Registry`], and name its `kind` in the stack TOML. With the `testkit` feature,
+//! [`testkit`] has test doubles for every trait and the behavior suites the built-in backends pass.
+#![deny(missing_docs)]
+
+pub mod approve;
+pub mod config;
+pub mod engine;
+pub mod error;
+pub mod frame;
+pub mod joints;
+pub mod mask;
+pub mod memory;
+pub mod outcome;
+pub mod registry;
+pub mod traits;
+pub mod workflow;
+
+#[cfg(feature = "testkit")]
+pub mod testkit;
+
+pub use config::{EngineConfig, Secret, Slot, SlotConfig, StackConfig, SyncMode};
+pub use engine::{Engine, EngineHandle, Event, EventKind, RunSummary};
+pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Result};
+pub use frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
+pub use joints::{ActionChunk, JointCommand, JointLimits, JointState};
+pub use mask::{BBox, BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
+pub use memory::{Memory, ObjectRecord, Record, TaskId, TaskStatus};
+pub use outcome::{Decision, Outcome, ReplanScope, StepReport};
+pub use registry::{BuildContext, Registry, Stack};
+pub use traits::{
+    Approver, Arm, ArmInfo, BackendInfo, Camera, Candidate, Capability, Correction, Delta,
+    GroundQuery, Grounder, MemoryStore, Plan, PlanRequest, Planner, PolicyInput, Proposal,
+    ReplanRequest, TargetKind, Track, Tracker, VaPolicy, Verdict,
+};
+pub use workflow::{ObjectId, ObjectQuery, PlaceSpec, Relation, SubGoal, Workflow};
+
+/// The version of this crate, checked by dynamic plugins before they register.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

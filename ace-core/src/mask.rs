@@ -1,0 +1,890 @@
+//! Masks: [`BinaryMask`] for one region, [`GoalMask`] for the paper's unified pick-and-place mask.
+//!
+//! A [`GoalMask`] is an H×W 8-bit image whose pixels are exactly 0 (else), 127 (pick target) or
+//! 255 (place target). It is built only through validated constructors, so every value that exists
+//! is well formed: code downstream never re-checks.
+
+use std::fmt;
+use std::io::Cursor;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, ErrorKind, Result};
+
+/// Pixel value of the pick target in a [`GoalMask`].
+pub const PICK_VALUE: u8 = 127;
+/// Pixel value of the place target in a [`GoalMask`].
+pub const PLACE_VALUE: u8 = 255;
+
+/// Which region of a [`GoalMask`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MaskRole {
+    /// The object to pick (value 127).
+    Pick,
+    /// Where it goes (value 255).
+    Place,
+}
+
+impl MaskRole {
+    /// The pixel value that encodes this role.
+    pub fn value(self) -> u8 {
+        match self {
+            MaskRole::Pick => PICK_VALUE,
+            MaskRole::Place => PLACE_VALUE,
+        }
+    }
+}
+
+/// An axis-aligned pixel box, `x0..x1` × `y0..y1` (end exclusive).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BBox {
+    /// First column.
+    pub x0: u32,
+    /// First row.
+    pub y0: u32,
+    /// One past the last column.
+    pub x1: u32,
+    /// One past the last row.
+    pub y1: u32,
+}
+
+impl BBox {
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.x1 - self.x0
+    }
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.y1 - self.y0
+    }
+}
+
+/// A pixel position `(x, y)` with sub-pixel precision (column, row).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PixelPoint {
+    /// Column.
+    pub x: f32,
+    /// Row.
+    pub y: f32,
+}
+
+impl PixelPoint {
+    /// A point at column `x`, row `y`.
+    pub fn new(x: f32, y: f32) -> Self {
+        PixelPoint { x, y }
+    }
+
+    /// Euclidean distance in pixels.
+    pub fn distance(&self, other: &PixelPoint) -> f32 {
+        ((self.x - other.x).powi(2) + (self.y - other.y).powi(2)).sqrt()
+    }
+}
+
+/// One region: H×W pixels, each in or out (stored as 0/1 bytes so loops vectorise).
+#[derive(Clone, PartialEq, Eq)]
+pub struct BinaryMask {
+    width: u32,
+    height: u32,
+    data: Vec<u8>,
+}
+
+impl fmt::Debug for BinaryMask {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("BinaryMask")
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("area", &self.area())
+            .field("bbox", &self.bbox())
+            .finish()
+    }
+}
+
+fn check_len(width: u32, height: u32, len: usize, what: &str) -> Result<()> {
+    let expected = width as usize * height as usize;
+    if len != expected {
+        return Err(Error::perception(format!(
+            "{what}: {len} pixels given for a {width}×{height} mask, which needs {expected}"
+        )));
+    }
+    Ok(())
+}
+
+fn check_same_size(a: (u32, u32), b: (u32, u32), what: &str) -> Result<()> {
+    if a != b {
+        return Err(Error::perception(format!(
+            "{what}: mask sizes differ: {}×{} vs {}×{}",
+            a.0, a.1, b.0, b.1
+        )));
+    }
+    Ok(())
+}
+
+impl BinaryMask {
+    /// An empty mask.
+    pub fn empty(width: u32, height: u32) -> Self {
+        BinaryMask {
+            width,
+            height,
+            data: vec![0; width as usize * height as usize],
+        }
+    }
+
+    /// A mask from row-major booleans; errors when the length does not match the size.
+    pub fn from_bools(width: u32, height: u32, pixels: &[bool]) -> Result<Self> {
+        check_len(width, height, pixels.len(), "BinaryMask::from_bools")?;
+        Ok(BinaryMask {
+            width,
+            height,
+            data: pixels.iter().map(|&b| b as u8).collect(),
+        })
+    }
+
+    /// A mask of the pixels for which `f(x, y)` is true.
+    pub fn from_fn(width: u32, height: u32, mut f: impl FnMut(u32, u32) -> bool) -> Self {
+        let mut data = Vec::with_capacity(width as usize * height as usize);
+        for y in 0..height {
+            for x in 0..width {
+                data.push(f(x, y) as u8);
+            }
+        }
+        BinaryMask {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// A filled rectangle `x0..x1` × `y0..y1`, clipped to the image.
+    pub fn rect(width: u32, height: u32, b: BBox) -> Self {
+        Self::from_fn(width, height, |x, y| {
+            x >= b.x0 && x < b.x1 && y >= b.y0 && y < b.y1
+        })
+    }
+
+    /// Mask width.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Mask height.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Whether pixel `(x, y)` is in the region (false outside the image).
+    pub fn get(&self, x: u32, y: u32) -> bool {
+        x < self.width && y < self.height && self.data[(y * self.width + x) as usize] != 0
+    }
+
+    /// Sets pixel `(x, y)`; ignored outside the image.
+    pub fn set(&mut self, x: u32, y: u32, on: bool) {
+        if x < self.width && y < self.height {
+            self.data[(y * self.width + x) as usize] = on as u8;
+        }
+    }
+
+    /// The raw 0/1 bytes, row-major.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.data
+    }
+
+    /// Number of pixels in the region.
+    pub fn area(&self) -> usize {
+        // Summing bytes vectorises; a filter().count() does not.
+        self.data.iter().map(|&v| v as usize).sum()
+    }
+
+    /// Whether the region has no pixel.
+    pub fn is_empty(&self) -> bool {
+        !self.data.iter().any(|&v| v != 0)
+    }
+
+    /// Mean pixel position, or `None` when empty.
+    pub fn centroid(&self) -> Option<PixelPoint> {
+        centroid_of(&self.data, self.width, |v| v != 0)
+    }
+
+    /// Tight bounding box, or `None` when empty.
+    pub fn bbox(&self) -> Option<BBox> {
+        bbox_of(&self.data, self.width, self.height, |v| v != 0)
+    }
+
+    /// Intersection over union with another mask of the same size (0 when both are empty).
+    pub fn iou(&self, other: &BinaryMask) -> Result<f32> {
+        check_same_size(self.size(), other.size(), "BinaryMask::iou")?;
+        let (inter, union) = inter_union(&self.data, &other.data, |v| v != 0, |v| v != 0);
+        Ok(ratio(inter, union))
+    }
+
+    /// Number of pixels in both masks.
+    pub fn intersection_area(&self, other: &BinaryMask) -> Result<usize> {
+        check_same_size(self.size(), other.size(), "BinaryMask::intersection_area")?;
+        Ok(inter_union(&self.data, &other.data, |v| v != 0, |v| v != 0).0)
+    }
+
+    /// The region moved by `(dx, dy)` pixels; what leaves the image is dropped.
+    pub fn translated(&self, dx: i32, dy: i32) -> BinaryMask {
+        let mut out = BinaryMask::empty(self.width, self.height);
+        let w = self.width as i64;
+        let h = self.height as i64;
+        for y in 0..h {
+            let ny = y + dy as i64;
+            if ny < 0 || ny >= h {
+                continue;
+            }
+            let src = &self.data[(y * w) as usize..((y + 1) * w) as usize];
+            let dst = &mut out.data[(ny * w) as usize..((ny + 1) * w) as usize];
+            let (sx0, dx0, n) = if dx >= 0 {
+                (0, dx as i64, w - dx as i64)
+            } else {
+                (-(dx as i64), 0, w + dx as i64)
+            };
+            if n > 0 {
+                dst[dx0 as usize..(dx0 + n) as usize]
+                    .copy_from_slice(&src[sx0 as usize..(sx0 + n) as usize]);
+            }
+        }
+        out
+    }
+
+    /// The region moved so that its centroid lands on `target` (rounded to whole pixels).
+    pub fn moved_to(&self, target: PixelPoint) -> Result<BinaryMask> {
+        let c = self
+            .centroid()
+            .ok_or_else(|| Error::perception("cannot move an empty mask"))?;
+        Ok(self.translated(
+            (target.x - c.x).round() as i32,
+            (target.y - c.y).round() as i32,
+        ))
+    }
+
+    /// The region shrunk by `radius` pixels (4-neighbourhood, applied `radius` times).
+    pub fn eroded(&self, radius: u32) -> BinaryMask {
+        let mut cur = self.clone();
+        for _ in 0..radius {
+            let prev = cur.clone();
+            for y in 0..self.height {
+                for x in 0..self.width {
+                    if prev.get(x, y) {
+                        let keep = x > 0
+                            && y > 0
+                            && prev.get(x - 1, y)
+                            && prev.get(x + 1, y)
+                            && prev.get(x, y - 1)
+                            && prev.get(x, y + 1);
+                        cur.set(x, y, keep);
+                    }
+                }
+            }
+        }
+        cur
+    }
+
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+}
+
+fn ratio(inter: usize, union: usize) -> f32 {
+    if union == 0 {
+        0.0
+    } else {
+        inter as f32 / union as f32
+    }
+}
+
+fn inter_union(
+    a: &[u8],
+    b: &[u8],
+    in_a: impl Fn(u8) -> bool,
+    in_b: impl Fn(u8) -> bool,
+) -> (usize, usize) {
+    // Counting in u32 lanes over chunks keeps the loop branch-free and vectorised.
+    let mut inter = 0usize;
+    let mut union = 0usize;
+    for (ca, cb) in a.chunks(4096).zip(b.chunks(4096)) {
+        let mut i = 0u32;
+        let mut u = 0u32;
+        for (&x, &y) in ca.iter().zip(cb) {
+            let p = in_a(x) as u32;
+            let q = in_b(y) as u32;
+            i += p & q;
+            u += p | q;
+        }
+        inter += i as usize;
+        union += u as usize;
+    }
+    (inter, union)
+}
+
+fn centroid_of(data: &[u8], width: u32, inside: impl Fn(u8) -> bool) -> Option<PixelPoint> {
+    let mut n = 0u64;
+    let mut sx = 0u64;
+    let mut sy = 0u64;
+    for (y, row) in data.chunks(width as usize).enumerate() {
+        let mut rn = 0u64;
+        let mut rx = 0u64;
+        for (x, &v) in row.iter().enumerate() {
+            let m = inside(v) as u64;
+            rn += m;
+            rx += m * x as u64;
+        }
+        n += rn;
+        sx += rx;
+        sy += rn * y as u64;
+    }
+    (n > 0).then(|| PixelPoint::new(sx as f32 / n as f32, sy as f32 / n as f32))
+}
+
+fn bbox_of(data: &[u8], width: u32, height: u32, inside: impl Fn(u8) -> bool) -> Option<BBox> {
+    let mut b: Option<BBox> = None;
+    for y in 0..height {
+        let row = &data[(y * width) as usize..((y + 1) * width) as usize];
+        let first = row.iter().position(|&v| inside(v));
+        if let Some(x0) = first {
+            let x1 = row.iter().rposition(|&v| inside(v)).unwrap_or(x0) + 1;
+            b = Some(match b {
+                None => BBox {
+                    x0: x0 as u32,
+                    y0: y,
+                    x1: x1 as u32,
+                    y1: y + 1,
+                },
+                Some(bb) => BBox {
+                    x0: bb.x0.min(x0 as u32),
+                    y0: bb.y0,
+                    x1: bb.x1.max(x1 as u32),
+                    y1: y + 1,
+                },
+            });
+        }
+    }
+    b
+}
+
+impl BinaryMask {
+    /// Run-length form `WxH:v*n …` with `v` in {0, 1}, for journals.
+    pub fn to_rle(&self) -> String {
+        let mut s = format!("{}x{}:", self.width, self.height);
+        let mut iter = self.data.iter().copied().peekable();
+        let mut first = true;
+        while let Some(v) = iter.next() {
+            let mut n = 1usize;
+            while iter.peek() == Some(&v) {
+                iter.next();
+                n += 1;
+            }
+            if !first {
+                s.push(' ');
+            }
+            first = false;
+            s.push_str(&format!("{v}*{n}"));
+        }
+        s
+    }
+
+    /// Parses [`BinaryMask::to_rle`]'s form, checking the runs add up to the size.
+    pub fn from_rle(s: &str) -> Result<Self> {
+        let m = GoalMask::from_rle(&s.replace("1*", "p*"))?;
+        Ok(m.pick())
+    }
+}
+
+impl Serialize for BinaryMask {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_rle())
+    }
+}
+
+impl<'de> Deserialize<'de> for BinaryMask {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        BinaryMask::from_rle(&s).map_err(serde::de::Error::custom)
+    }
+}
+
+/// Who made a mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Provenance {
+    /// A grounder (segmenter) proposed it.
+    #[default]
+    Grounder,
+    /// A tracker propagated it to a new frame.
+    Tracker,
+    /// A human drew or corrected it.
+    HumanEdit,
+    /// Re-grounded from where the object is now after a failed step.
+    Repair,
+}
+
+/// The unified 8-bit pick-and-place mask `M_k ∈ {0, 127, 255}^{H×W}`.
+#[derive(Clone, PartialEq)]
+pub struct GoalMask {
+    width: u32,
+    height: u32,
+    data: Vec<u8>,
+    /// Who made it.
+    pub provenance: Provenance,
+    /// How sure its maker is, in `[0, 1]`.
+    pub confidence: f32,
+    /// The [`Frame`](crate::frame::Frame) sequence number it was made on.
+    pub frame_id: u64,
+}
+
+impl fmt::Debug for GoalMask {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("GoalMask")
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("pick_area", &self.area(MaskRole::Pick))
+            .field("place_area", &self.area(MaskRole::Place))
+            .field("provenance", &self.provenance)
+            .field("confidence", &self.confidence)
+            .field("frame_id", &self.frame_id)
+            .finish()
+    }
+}
+
+impl GoalMask {
+    /// Validates a row-major 8-bit image: the size must match and every pixel be 0, 127 or 255.
+    ///
+    /// The error names the first offending pixel and its value, or both sizes.
+    pub fn from_gray(width: u32, height: u32, data: Vec<u8>) -> Result<Self> {
+        check_len(width, height, data.len(), "GoalMask::from_gray")?;
+        if let Some(i) = data
+            .iter()
+            .position(|&v| v != 0 && v != PICK_VALUE && v != PLACE_VALUE)
+        {
+            let x = i as u32 % width.max(1);
+            let y = i as u32 / width.max(1);
+            return Err(Error::perception(format!(
+                "GoalMask::from_gray: pixel ({x}, {y}) has value {}; a goal mask holds only 0, 127 (pick) and 255 (place)",
+                data[i]
+            )));
+        }
+        Ok(GoalMask {
+            width,
+            height,
+            data,
+            provenance: Provenance::Grounder,
+            confidence: 1.0,
+            frame_id: 0,
+        })
+    }
+
+    /// Composes a goal mask from a pick region and a place region of the same size.
+    ///
+    /// Where the two overlap the pixel is pick: the object to grasp must stay whole.
+    pub fn from_regions(pick: &BinaryMask, place: &BinaryMask) -> Result<Self> {
+        check_same_size(pick.size(), place.size(), "GoalMask::from_regions")?;
+        let data = pick
+            .data
+            .iter()
+            .zip(&place.data)
+            .map(|(&p, &q)| {
+                // Branch-free select: pick wins, then place, else 0.
+                let pick_v = p * PICK_VALUE;
+                let place_v = q * PLACE_VALUE;
+                if p != 0 { pick_v } else { place_v }
+            })
+            .collect();
+        Ok(GoalMask {
+            width: pick.width,
+            height: pick.height,
+            data,
+            provenance: Provenance::Grounder,
+            confidence: 1.0,
+            frame_id: 0,
+        })
+    }
+
+    /// The paper's composition: the place footprint is the pick region moved to `place_at`.
+    pub fn compose(pick: &BinaryMask, place_at: PixelPoint) -> Result<Self> {
+        let footprint = pick.moved_to(place_at)?;
+        Self::from_regions(pick, &footprint)
+    }
+
+    /// Sets provenance, confidence and frame id in one go.
+    pub fn with_meta(mut self, provenance: Provenance, confidence: f32, frame_id: u64) -> Self {
+        self.provenance = provenance;
+        self.confidence = confidence;
+        self.frame_id = frame_id;
+        self
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// The raw 8-bit pixels, row-major.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.data
+    }
+
+    /// The region of one role as its own mask.
+    pub fn region(&self, role: MaskRole) -> BinaryMask {
+        let v = role.value();
+        BinaryMask {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().map(|&p| (p == v) as u8).collect(),
+        }
+    }
+
+    /// The pick region (value 127).
+    pub fn pick(&self) -> BinaryMask {
+        self.region(MaskRole::Pick)
+    }
+
+    /// The place region (value 255).
+    pub fn place(&self) -> BinaryMask {
+        self.region(MaskRole::Place)
+    }
+
+    /// Number of pixels of a role.
+    pub fn area(&self, role: MaskRole) -> usize {
+        let v = role.value();
+        self.data.iter().map(|&p| (p == v) as usize).sum()
+    }
+
+    /// Mean pixel position of a role, or `None` when that region is empty.
+    pub fn centroid(&self, role: MaskRole) -> Option<PixelPoint> {
+        let v = role.value();
+        centroid_of(&self.data, self.width, |p| p == v)
+    }
+
+    /// Bounding box of a role, or `None` when that region is empty.
+    pub fn bbox(&self, role: MaskRole) -> Option<BBox> {
+        let v = role.value();
+        bbox_of(&self.data, self.width, self.height, |p| p == v)
+    }
+
+    /// IoU of one role's region with a binary mask of the same size.
+    pub fn iou(&self, role: MaskRole, other: &BinaryMask) -> Result<f32> {
+        check_same_size(self.size(), other.size(), "GoalMask::iou")?;
+        let v = role.value();
+        let (i, u) = inter_union(&self.data, &other.data, |p| p == v, |q| q != 0);
+        Ok(ratio(i, u))
+    }
+
+    /// IoU of the same role in two goal masks of the same size.
+    pub fn iou_with(&self, role: MaskRole, other: &GoalMask) -> Result<f32> {
+        check_same_size(self.size(), other.size(), "GoalMask::iou_with")?;
+        let v = role.value();
+        let (i, u) = inter_union(&self.data, &other.data, |p| p == v, |q| q == v);
+        Ok(ratio(i, u))
+    }
+
+    /// Blends the mask over an RGB frame for review: pick in orange, place in cyan, outlines solid.
+    pub fn overlay(&self, rgb: &image::RgbImage) -> Result<image::RgbImage> {
+        check_same_size(self.size(), rgb.dimensions(), "GoalMask::overlay")?;
+        let mut out = rgb.clone();
+        let w = self.width;
+        let at = |x: u32, y: u32| self.data[(y * w + x) as usize];
+        for (x, y, px) in out.enumerate_pixels_mut() {
+            let v = at(x, y);
+            if v == 0 {
+                continue;
+            }
+            let colour: [u8; 3] = if v == PICK_VALUE {
+                [255, 140, 0]
+            } else {
+                [0, 200, 255]
+            };
+            let edge = x == 0
+                || y == 0
+                || x + 1 == self.width
+                || y + 1 == self.height
+                || at(x - 1, y) != v
+                || at(x + 1, y) != v
+                || at(x, y - 1) != v
+                || at(x, y + 1) != v;
+            let alpha = if edge { 1.0 } else { 0.45 };
+            for c in 0..3 {
+                px.0[c] = (px.0[c] as f32 * (1.0 - alpha) + colour[c] as f32 * alpha) as u8;
+            }
+        }
+        Ok(out)
+    }
+
+    /// Encodes as an 8-bit grayscale PNG (lossless: decoding gives the same pixels).
+    pub fn to_png(&self) -> Result<Vec<u8>> {
+        let img = image::GrayImage::from_raw(self.width, self.height, self.data.clone())
+            .ok_or_else(|| Error::unexpected("GoalMask buffer does not match its size"))?;
+        let mut out = Vec::new();
+        img.write_to(&mut Cursor::new(&mut out), image::ImageFormat::Png)
+            .map_err(|e| Error::backend("encoding a goal mask as PNG failed").with_source(e))?;
+        Ok(out)
+    }
+
+    /// Decodes an 8-bit grayscale PNG and validates it like [`GoalMask::from_gray`].
+    pub fn from_png(bytes: &[u8]) -> Result<Self> {
+        let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+            .map_err(|e| Error::perception("not a readable PNG goal mask").with_source(e))?;
+        let gray = match img {
+            image::DynamicImage::ImageLuma8(g) => g,
+            other => {
+                return Err(Error::perception(format!(
+                    "a goal mask PNG must be 8-bit grayscale, found {:?}",
+                    other.color()
+                )));
+            }
+        };
+        let (w, h) = gray.dimensions();
+        Self::from_gray(w, h, gray.into_raw())
+    }
+
+    /// A compact run-length form for logs and journals: `WxH:` then `value*count` runs.
+    ///
+    /// Values are written as `0`, `p` (pick) and `P` (place), e.g. `4x2:0*3 p*2 P*3`.
+    pub fn to_rle(&self) -> String {
+        let mut s = format!("{}x{}:", self.width, self.height);
+        let mut iter = self.data.iter().copied().peekable();
+        let mut first = true;
+        while let Some(v) = iter.next() {
+            let mut n = 1usize;
+            while iter.peek() == Some(&v) {
+                iter.next();
+                n += 1;
+            }
+            if !first {
+                s.push(' ');
+            }
+            first = false;
+            let c = match v {
+                PICK_VALUE => 'p',
+                PLACE_VALUE => 'P',
+                _ => '0',
+            };
+            s.push(c);
+            s.push('*');
+            s.push_str(&n.to_string());
+        }
+        s
+    }
+
+    /// Parses [`GoalMask::to_rle`]'s form back, checking the runs add up to the size.
+    pub fn from_rle(s: &str) -> Result<Self> {
+        let bad = |why: String| Error::new(ErrorKind::Perception, format!("bad mask RLE: {why}"));
+        let (size, runs) = s
+            .split_once(':')
+            .ok_or_else(|| bad("missing `WxH:` prefix".into()))?;
+        let (w, h) = size
+            .split_once('x')
+            .ok_or_else(|| bad(format!("size `{size}` is not WxH")))?;
+        let w: u32 = w.parse().map_err(|_| bad(format!("width `{w}`")))?;
+        let h: u32 = h.parse().map_err(|_| bad(format!("height `{h}`")))?;
+        let mut data = Vec::with_capacity(w as usize * h as usize);
+        for run in runs.split_whitespace() {
+            let (v, n) = run
+                .split_once('*')
+                .ok_or_else(|| bad(format!("run `{run}`")))?;
+            let v = match v {
+                "0" => 0,
+                "p" => PICK_VALUE,
+                "P" => PLACE_VALUE,
+                other => return Err(bad(format!("value `{other}`"))),
+            };
+            let n: usize = n.parse().map_err(|_| bad(format!("count in `{run}`")))?;
+            if data.len() + n > w as usize * h as usize {
+                return Err(bad("runs exceed the mask size".into()));
+            }
+            data.resize(data.len() + n, v);
+        }
+        Self::from_gray(w, h, data)
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct GoalMaskWire {
+    rle: String,
+    provenance: Provenance,
+    confidence: f32,
+    frame_id: u64,
+}
+
+impl Serialize for GoalMask {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        GoalMaskWire {
+            rle: self.to_rle(),
+            provenance: self.provenance,
+            confidence: self.confidence,
+            frame_id: self.frame_id,
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for GoalMask {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let w = GoalMaskWire::deserialize(d)?;
+        let m = GoalMask::from_rle(&w.rle).map_err(serde::de::Error::custom)?;
+        Ok(m.with_meta(w.provenance, w.confidence, w.frame_id))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(w: u32, h: u32, x0: u32, y0: u32, s: u32) -> BinaryMask {
+        BinaryMask::rect(
+            w,
+            h,
+            BBox {
+                x0,
+                y0,
+                x1: x0 + s,
+                y1: y0 + s,
+            },
+        )
+    }
+
+    #[test]
+    fn rejects_other_values_naming_the_pixel() {
+        let mut data = vec![0u8; 12];
+        data[7] = 126;
+        let err = GoalMask::from_gray(4, 3, data).unwrap_err();
+        assert_eq!(err.kind(), ErrorKind::Perception);
+        let msg = err.to_string();
+        assert!(msg.contains("pixel (3, 1)"), "{msg}");
+        assert!(msg.contains("value 126"), "{msg}");
+    }
+
+    #[test]
+    fn rejects_wrong_sizes_naming_both() {
+        let err = GoalMask::from_gray(4, 3, vec![0; 11]).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("11 pixels") && msg.contains("4×3") && msg.contains("12"),
+            "{msg}"
+        );
+        let err =
+            GoalMask::from_regions(&BinaryMask::empty(4, 3), &BinaryMask::empty(3, 4)).unwrap_err();
+        assert!(err.to_string().contains("4×3 vs 3×4"), "{err}");
+    }
+
+    #[test]
+    fn png_round_trip_is_exact() {
+        let pick = square(64, 48, 5, 5, 10);
+        let m = GoalMask::compose(&pick, PixelPoint::new(40.0, 30.0)).unwrap();
+        let png = m.to_png().unwrap();
+        let back = GoalMask::from_png(&png).unwrap();
+        assert_eq!(back.as_bytes(), m.as_bytes());
+        assert_eq!(back.size(), m.size());
+    }
+
+    #[test]
+    fn png_of_rgb_or_bad_values_is_rejected() {
+        let img = image::GrayImage::from_raw(2, 1, vec![0, 3]).unwrap();
+        let mut png = Vec::new();
+        img.write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        assert!(
+            GoalMask::from_png(&png)
+                .unwrap_err()
+                .to_string()
+                .contains("value 3")
+        );
+        let rgb = image::RgbImage::new(2, 2);
+        let mut png = Vec::new();
+        rgb.write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        assert!(
+            GoalMask::from_png(&png)
+                .unwrap_err()
+                .to_string()
+                .contains("grayscale")
+        );
+    }
+
+    #[test]
+    fn compose_moves_the_footprint_and_views_agree() {
+        let pick = square(64, 48, 5, 5, 10);
+        let m = GoalMask::compose(&pick, PixelPoint::new(40.5, 30.5)).unwrap();
+        assert_eq!(m.area(MaskRole::Pick), 100);
+        assert_eq!(m.area(MaskRole::Place), 100);
+        let c = m.centroid(MaskRole::Place).unwrap();
+        assert!(
+            (c.x - 40.5).abs() < 0.51 && (c.y - 30.5).abs() < 0.51,
+            "{c:?}"
+        );
+        assert_eq!(m.pick(), pick);
+        assert_eq!(
+            m.bbox(MaskRole::Pick),
+            Some(BBox {
+                x0: 5,
+                y0: 5,
+                x1: 15,
+                y1: 15
+            })
+        );
+        assert!((m.iou(MaskRole::Pick, &pick).unwrap() - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn overlap_keeps_pick() {
+        let pick = square(20, 20, 0, 0, 10);
+        let place = square(20, 20, 5, 5, 10);
+        let m = GoalMask::from_regions(&pick, &place).unwrap();
+        assert_eq!(m.area(MaskRole::Pick), 100);
+        assert_eq!(m.area(MaskRole::Place), 100 - 25);
+    }
+
+    #[test]
+    fn iou_of_half_overlap() {
+        let a = square(20, 20, 0, 0, 10);
+        let b = square(20, 20, 5, 0, 10);
+        let iou = a.iou(&b).unwrap();
+        assert!((iou - 50.0 / 150.0).abs() < 1e-6, "{iou}");
+        assert_eq!(a.iou(&BinaryMask::empty(20, 20)).unwrap(), 0.0);
+    }
+
+    #[test]
+    fn rle_round_trip_and_errors() {
+        let pick = square(16, 8, 1, 1, 3);
+        let m = GoalMask::compose(&pick, PixelPoint::new(10.0, 4.0)).unwrap();
+        let rle = m.to_rle();
+        assert!(rle.starts_with("16x8:0*"), "{rle}");
+        assert_eq!(GoalMask::from_rle(&rle).unwrap().as_bytes(), m.as_bytes());
+        assert!(GoalMask::from_rle("2x2:0*5").is_err());
+        assert!(GoalMask::from_rle("2x2:0*3").is_err());
+        assert!(GoalMask::from_rle("2x2:q*4").is_err());
+        let json = serde_json::to_string(&m).unwrap();
+        let back: GoalMask = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, m);
+    }
+
+    #[test]
+    fn translation_clips_at_the_border() {
+        let a = square(10, 10, 7, 7, 3);
+        assert_eq!(a.translated(2, 0).area(), 3);
+        assert_eq!(a.translated(-7, -7).area(), 9);
+        assert_eq!(a.translated(5, 5).area(), 0);
+    }
+
+    #[test]
+    fn overlay_marks_pixels() {
+        let pick = square(8, 8, 1, 1, 2);
+        let m = GoalMask::compose(&pick, PixelPoint::new(6.0, 6.0)).unwrap();
+        let rgb = image::RgbImage::new(8, 8);
+        let o = m.overlay(&rgb).unwrap();
+        assert_eq!(o.get_pixel(1, 1).0, [255, 140, 0]);
+        assert_eq!(o.get_pixel(0, 7).0, [0, 0, 0]);
+        assert!(m.overlay(&image::RgbImage::new(4, 4)).is_err());
+    }
+}

@@ -1,0 +1,439 @@
+//! The paper's multi-timescale memory, event-sourced.
+//!
+//! [`Memory`] has four parts — live execution, task-scoped objects, appearance references and the
+//! bounded dialogue — and changes only through [`Memory::apply`] of a [`Record`]. The engine
+//! journals every record through a [`MemoryStore`](crate::traits::MemoryStore) before applying it,
+//! so replaying a journal rebuilds exactly the memory a killed run had.
+
+mod store;
+
+use std::collections::{BTreeMap, VecDeque};
+
+use serde::{Deserialize, Serialize};
+
+pub use store::{InMemoryStore, RunDirStore};
+
+use crate::mask::{BinaryMask, GoalMask, PixelPoint};
+use crate::outcome::{ReplanScope, StepReport};
+use crate::workflow::{ObjectId, Workflow};
+
+/// Identity of one task (one instruction's run); names its journal.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct TaskId(pub String);
+
+impl TaskId {
+    /// A task id from a string; only `[A-Za-z0-9._-]` is kept so it is safe as a directory name.
+    pub fn new(s: impl AsRef<str>) -> Self {
+        TaskId(
+            s.as_ref()
+                .chars()
+                .filter(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))
+                .collect(),
+        )
+    }
+}
+
+impl std::fmt::Display for TaskId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// An object in task-scoped memory; its `id` survives corrections and re-grounding.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct ObjectRecord {
+    /// Stable identity within the task.
+    pub id: ObjectId,
+    /// Its main name, e.g. `"7 cube"`.
+    pub name: String,
+    /// Other names people used for it ("the seven", "that one").
+    #[serde(default)]
+    pub aliases: Vec<String>,
+    /// Its role in the task ("first operand", "constraint satisfied").
+    #[serde(default)]
+    pub role: Option<String>,
+    /// Attributes, e.g. `value = "7"`, `kind = "digit"`, `colour = "red"`.
+    #[serde(default)]
+    pub attributes: BTreeMap<String, String>,
+    /// Its region on the last frame it was seen.
+    #[serde(default)]
+    pub last_mask: Option<BinaryMask>,
+    /// Its centroid on the last frame it was seen.
+    #[serde(default)]
+    pub position: Option<PixelPoint>,
+    /// The zone it lies in, when known.
+    #[serde(default)]
+    pub zone: Option<String>,
+}
+
+impl ObjectRecord {
+    /// Whether `name` is its name or one of its aliases (case-insensitive).
+    pub fn answers_to(&self, name: &str) -> bool {
+        let n = name.trim().to_lowercase();
+        self.name.to_lowercase() == n || self.aliases.iter().any(|a| a.to_lowercase() == n)
+    }
+}
+
+/// A stored appearance reference (a crop) for re-acquiring a lost object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AppearanceRef {
+    /// The object.
+    pub object_id: ObjectId,
+    /// The frame the crop came from.
+    pub frame_id: u64,
+    /// Where the crop is stored (a run-directory artifact), when stored.
+    pub artifact: Option<String>,
+    /// Mean colour of the object's pixels, a cheap feature for re-identification.
+    pub mean_rgb: [u8; 3],
+}
+
+/// Who said a dialogue turn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Speaker {
+    /// The person.
+    User,
+    /// The planner.
+    Planner,
+    /// The engine (execution reports).
+    System,
+}
+
+/// One turn of the conversation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DialogueTurn {
+    /// Who said it.
+    pub speaker: Speaker,
+    /// What was said.
+    pub text: String,
+}
+
+/// Budgets used on one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct Attempts {
+    /// Executions of the step.
+    pub executions: u32,
+    /// Grasp retries.
+    pub retries: u32,
+    /// Mask repairs.
+    pub repairs: u32,
+    /// Rejections by the human.
+    pub rejections: u32,
+}
+
+/// How the task ended, once it has.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "kebab-case")]
+pub enum TaskStatus {
+    /// Still going (or killed mid-way).
+    Running,
+    /// Every step verified done.
+    Succeeded,
+    /// Stopped, with why.
+    Aborted {
+        /// The reason.
+        reason: String,
+    },
+}
+
+/// Live execution memory: the fast timescale.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LiveState {
+    /// The instruction being carried out.
+    pub instruction: String,
+    /// The workflow and its cursor.
+    pub workflow: Workflow,
+    /// The mask of the active step, once grounded.
+    pub active_mask: Option<GoalMask>,
+    /// Whether the tracker is following the active mask.
+    pub tracking: bool,
+    /// Per-step budgets, by step id.
+    pub attempts: BTreeMap<String, Attempts>,
+    /// Revisions so far.
+    pub replans: u32,
+    /// Where the task stands.
+    pub status: TaskStatus,
+}
+
+impl Default for LiveState {
+    fn default() -> Self {
+        LiveState {
+            instruction: String::new(),
+            workflow: Workflow::default(),
+            active_mask: None,
+            tracking: false,
+            attempts: BTreeMap::new(),
+            replans: 0,
+            status: TaskStatus::Running,
+        }
+    }
+}
+
+/// The bounded dialogue: the oldest turns fall off past `max_turns`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Dialogue {
+    turns: VecDeque<DialogueTurn>,
+    max_turns: usize,
+}
+
+impl Dialogue {
+    /// An empty dialogue keeping at most `max_turns` turns.
+    pub fn new(max_turns: usize) -> Self {
+        Dialogue {
+            turns: VecDeque::new(),
+            max_turns: max_turns.max(1),
+        }
+    }
+
+    /// Adds a turn, dropping the oldest past the bound.
+    pub fn push(&mut self, turn: DialogueTurn) {
+        self.turns.push_back(turn);
+        while self.turns.len() > self.max_turns {
+            self.turns.pop_front();
+        }
+    }
+
+    /// The kept turns, oldest first.
+    pub fn turns(&self) -> Vec<DialogueTurn> {
+        self.turns.iter().cloned().collect()
+    }
+
+    /// How many turns are kept.
+    pub fn len(&self) -> usize {
+        self.turns.len()
+    }
+
+    /// Whether no turn is kept.
+    pub fn is_empty(&self) -> bool {
+        self.turns.is_empty()
+    }
+}
+
+/// One change to memory; the journal is a sequence of these.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "record", rename_all = "kebab-case")]
+pub enum Record {
+    /// A task began.
+    TaskStarted {
+        /// The instruction.
+        instruction: String,
+        /// Dialogue bound for this task.
+        max_dialogue_turns: usize,
+    },
+    /// The workflow was set by a plan or a revision.
+    WorkflowSet {
+        /// The whole workflow after the change.
+        workflow: Workflow,
+        /// `None` for the first plan; the scope for a revision.
+        scope: Option<ReplanScope>,
+    },
+    /// The active step's mask (grounded, corrected or repaired).
+    MaskSet {
+        /// The step.
+        step_id: String,
+        /// The mask.
+        mask: GoalMask,
+    },
+    /// The tracker started or stopped following the active mask.
+    Tracking {
+        /// Whether it is tracking now.
+        on: bool,
+    },
+    /// A step's budgets changed.
+    AttemptsSet {
+        /// The step.
+        step_id: String,
+        /// Its budgets now.
+        attempts: Attempts,
+    },
+    /// An execution report.
+    StepReported {
+        /// The report.
+        report: StepReport,
+    },
+    /// The active step was verified and the cursor moved on.
+    Advanced {
+        /// The step that is done.
+        step_id: String,
+    },
+    /// An object was added or updated in task memory.
+    ObjectUpserted {
+        /// The object as it is now.
+        object: ObjectRecord,
+    },
+    /// An appearance reference was stored.
+    AppearanceStored {
+        /// The reference.
+        appearance: AppearanceRef,
+    },
+    /// A dialogue turn.
+    Said {
+        /// The turn.
+        turn: DialogueTurn,
+    },
+    /// The task ended.
+    TaskFinished {
+        /// How.
+        status: TaskStatus,
+    },
+}
+
+/// How many appearance references are kept per object (newest win).
+pub const APPEARANCE_REFS_PER_OBJECT: usize = 4;
+
+/// Everything the engine knows about the task, on four timescales.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Memory {
+    /// Live execution state.
+    pub live: LiveState,
+    /// Task-scoped objects, by id.
+    pub objects: BTreeMap<ObjectId, ObjectRecord>,
+    /// Appearance references, by object id, newest last.
+    pub appearance: BTreeMap<ObjectId, Vec<AppearanceRef>>,
+    /// Bounded dialogue history.
+    pub dialogue: Dialogue,
+    /// Every execution report, oldest first.
+    pub reports: Vec<StepReport>,
+}
+
+impl Default for Memory {
+    fn default() -> Self {
+        Memory {
+            live: LiveState::default(),
+            objects: BTreeMap::new(),
+            appearance: BTreeMap::new(),
+            dialogue: Dialogue::new(20),
+            reports: Vec::new(),
+        }
+    }
+}
+
+impl Memory {
+    /// Rebuilds memory from a journal.
+    pub fn replay<'a>(records: impl IntoIterator<Item = &'a Record>) -> Self {
+        let mut m = Memory::default();
+        for r in records {
+            m.apply(r);
+        }
+        m
+    }
+
+    /// Applies one record: the only way memory changes.
+    pub fn apply(&mut self, record: &Record) {
+        match record {
+            Record::TaskStarted {
+                instruction,
+                max_dialogue_turns,
+            } => {
+                *self = Memory {
+                    dialogue: Dialogue::new(*max_dialogue_turns),
+                    ..Memory::default()
+                };
+                self.live.instruction = instruction.clone();
+            }
+            Record::WorkflowSet { workflow, scope } => {
+                self.live.workflow = workflow.clone();
+                self.live.active_mask = None;
+                if scope.is_some() {
+                    self.live.replans += 1;
+                }
+            }
+            Record::MaskSet { mask, .. } => self.live.active_mask = Some(mask.clone()),
+            Record::Tracking { on } => self.live.tracking = *on,
+            Record::AttemptsSet { step_id, attempts } => {
+                self.live.attempts.insert(step_id.clone(), *attempts);
+            }
+            Record::StepReported { report } => self.reports.push(report.clone()),
+            Record::Advanced { .. } => {
+                // The record was only written for a valid cursor; replay cannot fail here.
+                let _ = self.live.workflow.advance();
+                self.live.active_mask = None;
+                self.live.tracking = false;
+            }
+            Record::ObjectUpserted { object } => {
+                self.objects.insert(object.id.clone(), object.clone());
+            }
+            Record::AppearanceStored { appearance } => {
+                let refs = self
+                    .appearance
+                    .entry(appearance.object_id.clone())
+                    .or_default();
+                refs.push(appearance.clone());
+                if refs.len() > APPEARANCE_REFS_PER_OBJECT {
+                    refs.remove(0);
+                }
+            }
+            Record::Said { turn } => self.dialogue.push(turn.clone()),
+            Record::TaskFinished { status } => self.live.status = status.clone(),
+        }
+    }
+
+    /// The budgets used on a step so far.
+    pub fn attempts(&self, step_id: &str) -> Attempts {
+        self.live.attempts.get(step_id).copied().unwrap_or_default()
+    }
+
+    /// The object that answers to a name or alias.
+    pub fn find_object(&self, name: &str) -> Option<&ObjectRecord> {
+        self.objects.values().find(|o| o.answers_to(name))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::workflow::{ObjectQuery, PlaceSpec, SubGoal};
+
+    #[test]
+    fn replay_rebuilds_state_and_bounds_dialogue() {
+        let goal = SubGoal {
+            id: "s1".into(),
+            pick: ObjectQuery::text("7"),
+            place: PlaceSpec::Zone {
+                name: "slot 1".into(),
+            },
+            rationale: String::new(),
+        };
+        let mut records = vec![
+            Record::TaskStarted {
+                instruction: "make 7".into(),
+                max_dialogue_turns: 2,
+            },
+            Record::WorkflowSet {
+                workflow: Workflow::new(vec![goal]),
+                scope: None,
+            },
+            Record::ObjectUpserted {
+                object: ObjectRecord {
+                    id: "cube_7".into(),
+                    name: "7 cube".into(),
+                    aliases: vec!["seven".into()],
+                    ..Default::default()
+                },
+            },
+        ];
+        for i in 0..3 {
+            records.push(Record::Said {
+                turn: DialogueTurn {
+                    speaker: Speaker::User,
+                    text: format!("t{i}"),
+                },
+            });
+        }
+        records.push(Record::Advanced {
+            step_id: "s1".into(),
+        });
+        let m = Memory::replay(&records);
+        assert_eq!(m.live.instruction, "make 7");
+        assert!(m.live.workflow.is_finished());
+        assert_eq!(m.dialogue.len(), 2);
+        assert_eq!(m.dialogue.turns()[0].text, "t1");
+        assert_eq!(m.find_object("Seven").unwrap().id, "cube_7");
+        // Records round-trip through JSON exactly.
+        for r in &records {
+            let line = serde_json::to_string(r).unwrap();
+            let back: Record = serde_json::from_str(&line).unwrap();
+            assert_eq!(&back, r);
+        }
+    }
+}

@@ -1,0 +1,233 @@
+//! Behavior suites: the `# Behavior` contracts of the traits as checks any backend can run.
+//!
+//! Each function takes the backend under test and panics with a message naming the contract it
+//! broke. Call them from your own `#[tokio::test]`s.
+
+use crate::error::ErrorKind;
+use crate::frame::Frame;
+use crate::joints::JointCommand;
+use crate::mask::GoalMask;
+use crate::memory::{DialogueTurn, Record, Speaker, TaskId};
+use crate::traits::{Arm, Camera, GroundQuery, Grounder, MemoryStore, Track, Tracker};
+
+/// The `Arm` contract: connect is idempotent, out-of-range and over-step targets come back
+/// clamped, a wrong joint count is a safety-limit error, observe moves toward the target,
+/// stop is idempotent (also before connect on a fresh arm — call with `fresh = true`).
+pub async fn arm(arm: &mut dyn Arm) {
+    let info = arm.info();
+    assert!(!info.joints.is_empty(), "ArmInfo::joints must not be empty");
+    arm.stop().await.expect("stop before connect must succeed");
+    arm.connect().await.expect("connect");
+    arm.connect().await.expect("connect must be idempotent");
+    let start = arm.observe().await.expect("observe after connect");
+    assert_eq!(
+        start.positions.len(),
+        info.joints.len(),
+        "observe: one position per joint"
+    );
+
+    // Far past every upper limit: the answer must be clamped into range and step.
+    let far = JointCommand {
+        positions: info.joints.iter().map(|j| j.max + 10.0).collect(),
+        gripper: Some(2.0),
+    };
+    let sent = arm
+        .send(&far)
+        .await
+        .expect("send of an out-of-range command must clamp, not fail");
+    for ((s, j), q) in sent
+        .positions
+        .iter()
+        .zip(&info.joints)
+        .zip(&start.positions)
+    {
+        assert!(
+            *s <= j.max + 1e-9,
+            "{}: sent {s} above max {}",
+            j.name,
+            j.max
+        );
+        if let Some(step) = j.max_step {
+            assert!(
+                (s - q).abs() <= step + 1e-9,
+                "{}: step {} over max_step {step}",
+                j.name,
+                (s - q).abs()
+            );
+        }
+    }
+    if let Some(g) = sent.gripper {
+        assert!((0.0..=1.0).contains(&g), "gripper sent {g} outside 0..1");
+    }
+    // Observe after send moves toward the target.
+    let mut moved = false;
+    for _ in 0..50 {
+        let now = arm.observe().await.expect("observe");
+        let before: f64 = start
+            .positions
+            .iter()
+            .zip(&sent.positions)
+            .map(|(a, b)| (a - b).abs())
+            .sum();
+        let after: f64 = now
+            .positions
+            .iter()
+            .zip(&sent.positions)
+            .map(|(a, b)| (a - b).abs())
+            .sum();
+        if after < before - 1e-6 || before < 1e-9 {
+            moved = true;
+            break;
+        }
+        arm.send(&sent).await.expect("send");
+    }
+    assert!(moved, "observe after send must move toward the target");
+
+    let wrong = JointCommand {
+        positions: vec![0.0; info.joints.len() + 1],
+        gripper: None,
+    };
+    let err = arm
+        .send(&wrong)
+        .await
+        .expect_err("a command with the wrong joint count must fail");
+    assert_eq!(
+        err.kind(),
+        ErrorKind::SafetyLimit,
+        "wrong joint count: {err}"
+    );
+    arm.stop().await.expect("stop");
+    arm.stop().await.expect("stop must be idempotent");
+}
+
+/// The `Camera` contract: sequences increase; intrinsics, depth and segmentation match the image.
+pub async fn camera(camera: &mut dyn Camera) -> Frame {
+    let a = camera.capture().await.expect("capture");
+    let b = camera.capture().await.expect("capture");
+    assert!(b.sequence > a.sequence, "sequence must increase");
+    let (w, h) = b.size();
+    assert_eq!(
+        (b.intrinsics.width, b.intrinsics.height),
+        (w, h),
+        "intrinsics must match the image"
+    );
+    if let Some(d) = &b.depth {
+        assert_eq!(d.size(), (w, h), "depth must match the image");
+    }
+    if let Some(s) = &b.segmentation {
+        assert_eq!(s.size(), (w, h), "segmentation must match the image");
+    }
+    b
+}
+
+/// The `Grounder` contract on a frame: masks sized like the frame, scores in [0, 1] sorted
+/// descending; a query for something absent gives an empty list, not an error.
+pub async fn grounder(grounder: &dyn Grounder, frame: &Frame, present: &str) {
+    let cands = grounder
+        .segment(
+            frame,
+            &GroundQuery {
+                text: present.into(),
+                ..Default::default()
+            },
+        )
+        .await
+        .expect("segment");
+    assert!(!cands.is_empty(), "`{present}` should be found");
+    for c in &cands {
+        assert_eq!(
+            c.mask.size(),
+            frame.size(),
+            "candidate mask must have the frame's size"
+        );
+        assert!(
+            (0.0..=1.0).contains(&c.score),
+            "score {} outside [0, 1]",
+            c.score
+        );
+    }
+    assert!(
+        cands.windows(2).all(|w| w[0].score >= w[1].score),
+        "candidates must be sorted by score"
+    );
+    let none = grounder
+        .segment(
+            frame,
+            &GroundQuery {
+                text: "a purple elephant".into(),
+                ..Default::default()
+            },
+        )
+        .await
+        .expect("a query with no match must not be an error");
+    assert!(
+        none.is_empty(),
+        "a query with no match must return no candidate"
+    );
+}
+
+/// The `Tracker` contract: not-ready before start, an empty pick region refused, the place
+/// region kept and the frame size respected.
+pub async fn tracker(tracker: &mut dyn Tracker, frame: &Frame, mask: &GoalMask) {
+    let err = tracker
+        .step(frame)
+        .await
+        .expect_err("step before start must fail");
+    assert_eq!(err.kind(), ErrorKind::NotReady, "step before start: {err}");
+    let empty = GoalMask::from_gray(
+        mask.width(),
+        mask.height(),
+        vec![0; (mask.width() * mask.height()) as usize],
+    )
+    .expect("an all-zero mask is valid");
+    let err = tracker
+        .start(frame, &empty)
+        .await
+        .expect_err("an empty pick region must be refused");
+    assert_eq!(
+        err.kind(),
+        ErrorKind::Perception,
+        "empty pick region: {err}"
+    );
+    tracker.start(frame, mask).await.expect("start");
+    match tracker.step(frame).await.expect("step") {
+        Track::Visible { mask: m } => {
+            assert_eq!(
+                m.size(),
+                frame.size(),
+                "tracked mask must have the frame's size"
+            );
+            assert_eq!(m.place(), mask.place(), "the place region must be kept");
+        }
+        Track::Lost => panic!("an object that did not move must not be lost"),
+    }
+}
+
+/// The `MemoryStore` contract: records come back in order; an unknown task is empty.
+pub async fn memory_store(store: &dyn MemoryStore) {
+    let task = TaskId::new("behavior-suite");
+    let recs: Vec<Record> = (0..5)
+        .map(|i| Record::Said {
+            turn: DialogueTurn {
+                speaker: Speaker::User,
+                text: format!("m{i}"),
+            },
+        })
+        .collect();
+    for r in &recs {
+        store.append(&task, r).await.expect("append");
+    }
+    assert_eq!(
+        store.load(&task).await.expect("load"),
+        recs,
+        "records must come back in append order"
+    );
+    assert!(
+        store
+            .load(&TaskId::new("never-written"))
+            .await
+            .expect("load")
+            .is_empty(),
+        "unknown task must be empty"
+    );
+}

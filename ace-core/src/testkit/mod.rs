@@ -1,0 +1,111 @@
+//! Test doubles for every trait, a fake world they share, registry entries for them, and the
+//! behavior suites every backend should pass.
+//!
+//! Everything here is for tests: labs use it to test their own backends and engines without
+//! hardware or a simulator. Nothing in it is a backend to run a robot with.
+
+mod agents;
+pub mod behavior;
+mod control;
+mod perception;
+mod world;
+
+use serde::Deserialize;
+
+pub use agents::{PlannerCall, ScriptedApprover, ScriptedPlanner, plan, step};
+pub use control::{ArmRecord, RecordingArm, ScriptedPolicy};
+pub use perception::{FakeCamera, FakeGrounder, FakeTracker, FixedMaskGrounder};
+pub use world::{FakeObject, FakeWorld, FakeZone, TransferFault, WorldState};
+
+use crate::config::EngineConfig;
+use crate::memory::InMemoryStore;
+use crate::registry::{BuildContext, NoKeys, Registry, Stack};
+use crate::traits::{Approver, Planner};
+
+/// A stack over a fake world: fake camera, grounder and tracker, scripted policy, recording arm,
+/// in-memory journal; planner and approver as given.
+pub fn fake_stack(
+    world: &FakeWorld,
+    planner: impl Planner + 'static,
+    approver: impl Approver + 'static,
+    arm: RecordingArm,
+    engine: EngineConfig,
+) -> Stack {
+    Stack {
+        planner: Box::new(planner),
+        grounder: Box::new(FakeGrounder::new(world.clone())),
+        tracker: Box::new(FakeTracker::new(world.clone())),
+        policy: Box::new(ScriptedPolicy::new(Some(world.clone()), 2, 4)),
+        arm: Box::new(arm),
+        camera: Box::new(FakeCamera::new(world.clone())),
+        approver: Box::new(approver),
+        memory: Box::new(InMemoryStore::new()),
+        engine,
+    }
+}
+
+/// `[policy] kind = "scripted"` keys.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptedPolicyConfig {
+    /// Chunks per primitive.
+    #[serde(default = "two")]
+    pub chunks: usize,
+    /// Actions per chunk.
+    #[serde(default = "four")]
+    pub chunk_len: usize,
+}
+
+fn two() -> usize {
+    2
+}
+fn four() -> usize {
+    4
+}
+
+/// `[planner] kind = "scripted"` keys: one plan of steps `pick → zone`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScriptedPlannerConfig {
+    /// Steps as `[object id, zone]` pairs.
+    pub steps: Vec<(String, String)>,
+}
+
+/// Registers the doubles under test kinds (`fake`, `scripted`, `recording`) over one fake world
+/// shared through the [`BuildContext`] (the number-cubes world).
+pub fn register(r: &mut Registry) {
+    fn world(ctx: &BuildContext) -> crate::Result<FakeWorld> {
+        Ok((*ctx.shared("testkit-world", || Ok(FakeWorld::number_cubes()))?).clone())
+    }
+    r.planner("scripted", |c: ScriptedPlannerConfig, _| {
+        let steps = c
+            .steps
+            .iter()
+            .enumerate()
+            .map(|(i, (o, z))| step(&format!("s{}", i + 1), o, z))
+            .collect();
+        Ok(Box::new(ScriptedPlanner::new(plan(steps))))
+    });
+    r.grounder("fake", |_: NoKeys, ctx| {
+        Ok(Box::new(FakeGrounder::new(world(ctx)?)))
+    });
+    r.tracker("fake", |_: NoKeys, ctx| {
+        Ok(Box::new(FakeTracker::new(world(ctx)?)))
+    });
+    r.policy("scripted", |c: ScriptedPolicyConfig, ctx| {
+        Ok(Box::new(ScriptedPolicy::new(
+            Some(world(ctx)?),
+            c.chunks,
+            c.chunk_len,
+        )))
+    });
+    r.arm("recording", |_: NoKeys, ctx| {
+        Ok(Box::new(RecordingArm::new(Some(world(ctx)?))))
+    });
+    r.camera("fake", |_: NoKeys, ctx| {
+        Ok(Box::new(FakeCamera::new(world(ctx)?)))
+    });
+    r.approver("scripted", |_: NoKeys, ctx| {
+        Ok(Box::new(ScriptedApprover::new(Some(world(ctx)?), [])))
+    });
+}

@@ -1,0 +1,522 @@
+//! The traits a backend implements. All are dyn-compatible: the engine holds trait objects chosen
+//! at run time from the config.
+//!
+//! Each method's `# Behavior` section is its contract; the suites in `testkit::behavior` check it.
+//! Blocking work (serial I/O, physics, model inference) belongs on a backend-owned thread or
+//! `spawn_blocking`, never on the async executor.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::time::Duration;
+
+use async_trait::async_trait;
+use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
+use crate::frame::Frame;
+use crate::joints::{ActionChunk, JointCommand, JointLimits, JointState};
+use crate::mask::{BinaryMask, GoalMask, PixelPoint};
+use crate::memory::{DialogueTurn, ObjectRecord, Record, TaskId};
+use crate::outcome::{ReplanScope, StepReport};
+use crate::workflow::{ObjectId, SubGoal, Workflow};
+
+/// Something a backend can do beyond its trait's minimum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Capability {
+    /// Grounder: honours point prompts.
+    PointPrompts,
+    /// Grounder: can list the objects in a frame ([`Grounder::survey`]).
+    Survey,
+    /// Planner: reads the frame itself (a multimodal model).
+    Vision,
+    /// Camera: delivers depth.
+    Depth,
+    /// Camera: delivers per-pixel segmentation (simulation).
+    Segmentation,
+    /// Arm or camera: paced by the real world (hardware) rather than stepped.
+    Realtime,
+    /// Backend reads simulator ground truth (never available on a real robot).
+    GroundTruth,
+}
+
+/// Who a backend is and what it can do.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct BackendInfo {
+    /// The config `kind` it was built from, e.g. `"rules"`.
+    pub kind: String,
+    /// One line for people.
+    pub description: String,
+    /// What it can do beyond the minimum.
+    pub capabilities: BTreeSet<Capability>,
+}
+
+impl BackendInfo {
+    /// Info with a kind, a description and capabilities.
+    pub fn new(
+        kind: impl Into<String>,
+        description: impl Into<String>,
+        capabilities: impl IntoIterator<Item = Capability>,
+    ) -> Self {
+        BackendInfo {
+            kind: kind.into(),
+            description: description.into(),
+            capabilities: capabilities.into_iter().collect(),
+        }
+    }
+
+    /// Whether the backend has a capability.
+    pub fn has(&self, c: Capability) -> bool {
+        self.capabilities.contains(&c)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Planner
+
+/// The context `c` of a planning call: instruction, scene, dialogue.
+#[derive(Debug, Clone, Default)]
+pub struct PlanRequest {
+    /// The user's instruction `u`.
+    pub instruction: String,
+    /// Objects in task memory (ids, names, attributes, positions, zones).
+    pub objects: Vec<ObjectRecord>,
+    /// Zones the workspace has, by name.
+    pub zones: Vec<String>,
+    /// Bounded dialogue history, oldest first.
+    pub dialogue: Vec<DialogueTurn>,
+    /// The current frame, for planners with [`Capability::Vision`].
+    pub frame: Option<Arc<Frame>>,
+}
+
+/// What changed, `Δ`, for a revision.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "delta", rename_all = "kebab-case")]
+pub enum Delta {
+    /// An execution report of the active step.
+    Outcome {
+        /// The report.
+        report: StepReport,
+    },
+    /// The human rejected the active step's mask and said why.
+    Feedback {
+        /// The step the feedback is about.
+        step_id: String,
+        /// What they said.
+        text: String,
+    },
+    /// The user said something while the task ran.
+    UserMessage {
+        /// What they said.
+        text: String,
+    },
+    /// The scene no longer matches the plan (an object vanished, moved, appeared).
+    SceneChange {
+        /// What was observed.
+        description: String,
+    },
+}
+
+/// A revision request: `W' = R(W, Δ)`.
+#[derive(Debug, Clone)]
+pub struct ReplanRequest {
+    /// Instruction, scene and dialogue as for planning.
+    pub context: PlanRequest,
+    /// The workflow as it stands (done steps included).
+    pub workflow: Workflow,
+    /// What changed.
+    pub delta: Delta,
+    /// Whether to revise the active step or every remaining step.
+    pub scope: ReplanScope,
+    /// Execution reports so far, oldest first.
+    pub history: Vec<StepReport>,
+}
+
+/// A planner's answer.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Plan {
+    /// The sub-goals: the whole workflow for `plan`, the replacement for `replan` (the active
+    /// step for [`ReplanScope::Local`], every remaining step for [`ReplanScope::Global`]).
+    /// Empty means nothing is left to do.
+    pub steps: Vec<SubGoal>,
+    /// What the planner tells the user (shown and kept in the dialogue).
+    pub message: Option<String>,
+}
+
+/// Turns an instruction into a workflow and revises it.
+#[async_trait]
+pub trait Planner: Send + Sync {
+    /// Who this planner is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// `W = P(u, c)`: the workflow for an instruction.
+    ///
+    /// # Behavior
+    /// - Returns at least one step for an instruction it can carry out.
+    /// - Only names objects present in `req.objects` (by `object_id`) when it names ids at all.
+    /// - An instruction it cannot carry out is an [`ErrorKind::Unsupported`](crate::ErrorKind)
+    ///   or [`ErrorKind::Perception`](crate::ErrorKind) error whose message says why, never an
+    ///   empty plan.
+    async fn plan(&self, req: &PlanRequest) -> Result<Plan>;
+
+    /// `W' = R(W, Δ)`: a revision after an outcome, feedback, a user message or a scene change.
+    ///
+    /// # Behavior
+    /// - For [`ReplanScope::Local`] returns the replacement of the active step (usually one).
+    /// - For [`ReplanScope::Global`] returns every remaining step; an empty list means the task
+    ///   is complete as it stands.
+    /// - Takes the feedback text in `req.delta` into account.
+    async fn replan(&self, req: &ReplanRequest) -> Result<Plan>;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Grounder
+
+/// Whether a grounding query means an object or a workspace zone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetKind {
+    /// A movable object.
+    #[default]
+    Object,
+    /// A named region of the workspace.
+    Zone,
+}
+
+/// An open-vocabulary grounding query.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct GroundQuery {
+    /// What to find, e.g. `"the cube with the digit 7"`.
+    pub text: String,
+    /// Object or zone.
+    pub target: TargetKind,
+    /// Pixel prompts on the target (a human's click).
+    pub points: Vec<PixelPoint>,
+    /// The task-memory object meant, when known (a grounder may use it to keep identity).
+    pub object_id: Option<ObjectId>,
+}
+
+/// One instance a grounder found.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    /// Its region in the queried frame.
+    pub mask: BinaryMask,
+    /// How well it matches the query, in `[0, 1]`.
+    pub score: f32,
+    /// What the grounder calls it.
+    pub label: String,
+    /// The grounder's own identity for it, when it has one.
+    pub object_id: Option<ObjectId>,
+}
+
+/// Grounds text (and optional point prompts) into instance masks.
+#[async_trait]
+pub trait Grounder: Send + Sync {
+    /// Who this grounder is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// Instance masks for a query in one frame, best first.
+    ///
+    /// # Behavior
+    /// - Every mask has the frame's size.
+    /// - Returns an empty list, not an error, when nothing matches.
+    /// - Scores lie in `[0, 1]`, sorted descending.
+    /// - With [`Capability::PointPrompts`], a candidate containing the prompt points ranks first.
+    async fn segment(&self, frame: &Frame, query: &GroundQuery) -> Result<Vec<Candidate>>;
+
+    /// The objects in a frame, with names and attributes, to seed task memory.
+    ///
+    /// # Behavior
+    /// - Only with [`Capability::Survey`]; otherwise an [`ErrorKind::Unsupported`](crate::ErrorKind)
+    ///   error (the default).
+    async fn survey(&self, frame: &Frame) -> Result<Vec<ObjectRecord>> {
+        let _ = frame;
+        Err(crate::Error::unsupported(format!(
+            "grounder `{}` cannot survey a scene",
+            self.info().kind
+        )))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tracker
+
+/// The tracked goal mask on a new frame, or the news that the object is gone.
+#[derive(Debug, Clone)]
+pub enum Track {
+    /// The pick region moved with the object; the place region is unchanged.
+    Visible {
+        /// `M_{k,t}`.
+        mask: GoalMask,
+    },
+    /// The object is not visible in this frame.
+    Lost,
+}
+
+/// Follows the pick object of an approved mask frame by frame.
+#[async_trait]
+pub trait Tracker: Send + Sync {
+    /// Who this tracker is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// `T_k = T_init(I_t, M_k)`: starts tracking the pick region of `mask`.
+    ///
+    /// # Behavior
+    /// - Replaces any previous track.
+    /// - An empty pick region is an [`ErrorKind::Perception`](crate::ErrorKind) error.
+    async fn start(&mut self, frame: &Frame, mask: &GoalMask) -> Result<()>;
+
+    /// `(T_k, M_{k,t+1}) = T_update(T_k, I_{t+1})`.
+    ///
+    /// # Behavior
+    /// - Before `start`: an [`ErrorKind::NotReady`](crate::ErrorKind) error.
+    /// - The returned mask keeps the place region of the started mask and has the frame's size.
+    /// - `Track::Lost` when the object is not visible; tracking may resume on a later frame.
+    async fn step(&mut self, frame: &Frame) -> Result<Track>;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Vision-action policy
+
+/// What the policy sees: `(I_t, q_t, M_{k,t})` and the arm it drives.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyInput<'a> {
+    /// The current frame `I_t`.
+    pub frame: &'a Frame,
+    /// The proprioceptive state `q_t`.
+    pub joints: &'a JointState,
+    /// The tracked goal mask `M_{k,t}`.
+    pub mask: &'a GoalMask,
+    /// The arm's joints and limits.
+    pub arm: &'a ArmInfo,
+}
+
+/// The task-agnostic vision-action policy `π_VA(I_t, q_t, M_{k,t}) → a_{t:t+K-1}`.
+#[async_trait]
+pub trait VaPolicy: Send + Sync {
+    /// Who this policy is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// Forgets every internal queue before a new primitive.
+    ///
+    /// # Behavior
+    /// - Idempotent; the next `act` starts the primitive from the beginning.
+    async fn reset(&mut self) -> Result<()>;
+
+    /// The next action chunk.
+    ///
+    /// # Behavior
+    /// - Every command has one position per arm joint.
+    /// - `done_hint` is set on the chunk after which the primitive is complete.
+    /// - Never returns an empty chunk unless `done_hint` is set.
+    async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk>;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Arm
+
+/// An arm's joints, limits and pacing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArmInfo {
+    /// The config `kind`.
+    pub kind: String,
+    /// Arm joints in command order, with limits.
+    pub joints: Vec<JointLimits>,
+    /// Whether the arm has a gripper (commanded 0 closed … 1 open).
+    pub has_gripper: bool,
+    /// Time one command takes to execute (the control period).
+    pub control_period: Duration,
+    /// Paced by the real world (hardware); false for a lock-step simulator.
+    pub realtime: bool,
+}
+
+/// A robot arm under position control.
+#[async_trait]
+pub trait Arm: Send + Sync {
+    /// The arm's joints, limits and pacing.
+    ///
+    /// # Behavior
+    /// - Available before `connect`; constant afterwards.
+    fn info(&self) -> ArmInfo;
+
+    /// Opens the connection and brings the arm into a controllable state.
+    ///
+    /// # Behavior
+    /// - Idempotent.
+    /// - On failure nothing is left energised.
+    async fn connect(&mut self) -> Result<()>;
+
+    /// The current joint state.
+    ///
+    /// # Behavior
+    /// - Before `connect`: an [`ErrorKind::NotReady`](crate::ErrorKind) error.
+    async fn observe(&mut self) -> Result<JointState>;
+
+    /// Sends one position command and returns what was actually sent after clamping.
+    ///
+    /// # Behavior
+    /// - Targets outside the joint range or farther than `max_step` from the current position
+    ///   are clamped, not refused; the returned command shows the clamped values.
+    /// - A command with the wrong number of joints is an
+    ///   [`ErrorKind::SafetyLimit`](crate::ErrorKind) error and nothing moves.
+    /// - Faults the hardware reports are [`ErrorKind::HardwareFault`](crate::ErrorKind) errors
+    ///   naming the joint.
+    /// - A lock-step simulator advances by one control period per call.
+    async fn send(&mut self, cmd: &JointCommand) -> Result<JointCommand>;
+
+    /// Stops motion and leaves the arm safe (holding or torque off, as the backend documents).
+    ///
+    /// # Behavior
+    /// - Idempotent; succeeds when already stopped or never connected.
+    /// - Called by the engine on every exit path: success, error, cancellation and panic.
+    async fn stop(&mut self) -> Result<()>;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Camera
+
+/// A source of frames.
+#[async_trait]
+pub trait Camera: Send + Sync {
+    /// Who this camera is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// The latest frame.
+    ///
+    /// # Behavior
+    /// - `sequence` increases with every call that returns a frame.
+    /// - Intrinsics match the image size; depth and segmentation, when present, too.
+    /// - A dropped frame is a temporary error; the next call may succeed.
+    async fn capture(&mut self) -> Result<Frame>;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Approver (the human)
+
+/// A mask awaiting human verification.
+#[derive(Debug, Clone)]
+pub struct Proposal {
+    /// The sub-goal the mask grounds.
+    pub step: SubGoal,
+    /// The unified mask.
+    pub mask: GoalMask,
+    /// The frame it was made on.
+    pub frame: Arc<Frame>,
+    /// Execution attempt on this step (1 for the first).
+    pub attempt: u32,
+    /// Review round within the attempt (1 for the first).
+    pub round: u32,
+}
+
+/// A human's correction of a proposed mask.
+#[derive(Debug, Clone)]
+pub enum Correction {
+    /// Click points: re-ground the pick and/or the place target from them.
+    Points {
+        /// A point on the object to pick.
+        pick: Option<PixelPoint>,
+        /// Where the object should go (its centroid).
+        place: Option<PixelPoint>,
+    },
+    /// A mask drawn by the human, used as it is.
+    Mask(GoalMask),
+}
+
+/// What the human said about a proposal.
+#[derive(Debug, Clone)]
+pub enum Verdict {
+    /// Execute it.
+    Approve,
+    /// Fix it this way, then show it again.
+    Correct(Correction),
+    /// Wrong; here is why (goes to the planner).
+    Reject {
+        /// The sentence.
+        feedback: String,
+    },
+    /// Stop the whole task.
+    Abort {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Human verification of masks before anything moves.
+#[async_trait]
+pub trait Approver: Send + Sync {
+    /// Who this approver is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// Whether verdicts come from a person (or stand in for one); `false` for auto-approval.
+    ///
+    /// # Behavior
+    /// - When true, the engine sends no arm command for a step before `review` returned
+    ///   [`Verdict::Approve`].
+    fn is_human(&self) -> bool {
+        true
+    }
+
+    /// Shows a proposal and waits for a verdict.
+    ///
+    /// # Behavior
+    /// - May take as long as the person takes; the engine cancels it on Ctrl-C.
+    async fn review(&self, proposal: &Proposal) -> Result<Verdict>;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Memory store
+
+/// Persists the journal of a task, from which memory is rebuilt.
+#[async_trait]
+pub trait MemoryStore: Send + Sync {
+    /// Who this store is.
+    ///
+    /// # Behavior
+    /// - Cheap and constant for the backend's lifetime.
+    fn info(&self) -> BackendInfo;
+
+    /// Appends one record to a task's journal.
+    ///
+    /// # Behavior
+    /// - Durable when it returns (a crash afterwards keeps the record).
+    /// - Records come back from `load` in append order.
+    async fn append(&self, task: &TaskId, record: &Record) -> Result<()>;
+
+    /// Every record of a task, in append order; empty for an unknown task.
+    ///
+    /// # Behavior
+    /// - A torn last line (a crash mid-write) is dropped, not an error.
+    async fn load(&self, task: &TaskId) -> Result<Vec<Record>>;
+
+    /// Stores a side file (a mask PNG, an overlay) for people to look at.
+    ///
+    /// # Behavior
+    /// - Returns where it went, or `None` for stores that keep no files (the default).
+    async fn put_artifact(
+        &self,
+        task: &TaskId,
+        name: &str,
+        bytes: &[u8],
+    ) -> Result<Option<String>> {
+        let _ = (task, name, bytes);
+        Ok(None)
+    }
+}

@@ -1,0 +1,466 @@
+//! Engine paths, one test each, deterministic under tokio's paused clock.
+
+use std::time::Duration;
+
+use ace_core::testkit::{
+    FakeWorld, PlannerCall, RecordingArm, ScriptedApprover, ScriptedPlanner, TransferFault,
+    fake_stack, plan, step,
+};
+use ace_core::{
+    Correction, Decision, Delta, Engine, EngineConfig, ErrorKind, EventKind, Outcome, PixelPoint,
+    ReplanScope, TaskId, TaskStatus, Verdict,
+};
+
+fn cfg() -> EngineConfig {
+    EngineConfig {
+        save_frames: false,
+        ..EngineConfig::default()
+    }
+}
+
+fn three_steps() -> ace_core::Plan {
+    plan(vec![
+        step("s1", "cube_3", "slot 1"),
+        step("s2", "cube_plus", "slot 2"),
+        step("s3", "cube_4", "slot 3"),
+    ])
+}
+
+fn decisions(events: &mut tokio::sync::broadcast::Receiver<ace_core::Event>) -> Vec<String> {
+    let mut out = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        if let EventKind::Decided { decision, .. } = e.kind {
+            out.push(decision.name().to_string());
+        }
+    }
+    out
+}
+
+#[tokio::test(start_paused = true)]
+async fn success_advances_through_every_step() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone()));
+    let record = arm.record();
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        ScriptedApprover::new(Some(world.clone()), []),
+        arm,
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("ok"), "make 3 + 4").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!(s.steps_done, 3);
+    assert_eq!(decisions(&mut events), ["advance", "advance", "advance"]);
+    assert!(world.in_zone("cube_3", "slot 1"));
+    assert!(world.in_zone("cube_plus", "slot 2"));
+    assert!(world.in_zone("cube_4", "slot 3"));
+    assert_eq!(s.approvals, 3);
+    assert!(
+        record.lock().unwrap().stops >= 1,
+        "the arm is stopped at the end"
+    );
+    assert_eq!(s.ticks, 3 * 8);
+}
+
+#[tokio::test(start_paused = true)]
+async fn grasp_missed_retries_within_budget_then_replans() {
+    let world = FakeWorld::number_cubes();
+    world.push_faults([
+        TransferFault::Miss,
+        TransferFault::Miss,
+        TransferFault::Miss,
+    ]);
+    let planner = ScriptedPlanner::new(plan(vec![step("s1", "cube_3", "slot 1")]))
+        .then(plan(vec![step("s1b", "cube_2", "slot 1")]));
+    let calls = planner.calls();
+    let stack = fake_stack(
+        &world,
+        planner,
+        ScriptedApprover::new(None, []),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("miss"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!(
+        decisions(&mut events),
+        ["retry", "retry", "replan-global", "advance"]
+    );
+    assert_eq!(s.retries, 2);
+    let calls = calls.lock().unwrap();
+    assert!(
+        matches!(
+            &calls[1],
+            PlannerCall::Replan { scope: ReplanScope::Global, delta: Delta::Outcome { report }, .. }
+                if report.outcome == Outcome::GraspMissed
+        ),
+        "{calls:?}"
+    );
+    assert!(world.in_zone("cube_2", "slot 1"));
+}
+
+#[tokio::test(start_paused = true)]
+async fn misplaced_repairs_the_mask_from_where_the_object_is_now() {
+    let world = FakeWorld::number_cubes();
+    world.push_faults([TransferFault::Offset(9, 6)]);
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![step("s1", "cube_5", "slot 2")])),
+        ScriptedApprover::new(None, []),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("misplaced"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    let mut saw = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        match e.kind {
+            EventKind::Verified { outcome, .. } => saw.push(outcome.name().to_string()),
+            EventKind::Grounded { repaired, .. } => {
+                saw.push(format!("grounded repaired={repaired}"))
+            }
+            EventKind::Decided { decision, .. } => saw.push(decision.name().to_string()),
+            _ => {}
+        }
+    }
+    assert_eq!(
+        saw,
+        [
+            "grounded repaired=false",
+            "misplaced",
+            "repair-mask",
+            "grounded repaired=true",
+            "succeeded",
+            "advance"
+        ]
+    );
+    assert_eq!(s.repairs, 1);
+    assert!(world.in_zone("cube_5", "slot 2"));
+}
+
+#[tokio::test(start_paused = true)]
+async fn target_lost_replans_globally() {
+    let world = FakeWorld::number_cubes();
+    world.push_faults([TransferFault::Vanish]);
+    let planner = ScriptedPlanner::new(plan(vec![
+        step("s1", "cube_6", "slot 1"),
+        step("s2", "cube_1", "slot 2"),
+    ]))
+    .then(plan(vec![
+        step("r1", "cube_5", "slot 1"),
+        step("r2", "cube_1", "slot 2"),
+    ]));
+    let calls = planner.calls();
+    let stack = fake_stack(
+        &world,
+        planner,
+        ScriptedApprover::new(None, []),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("lost"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!(
+        decisions(&mut events),
+        ["replan-global", "advance", "advance"]
+    );
+    assert!(matches!(
+        &calls.lock().unwrap()[1],
+        PlannerCall::Replan {
+            scope: ReplanScope::Global,
+            delta: Delta::SceneChange { .. },
+            ..
+        }
+    ));
+    assert!(world.in_zone("cube_5", "slot 1") && world.in_zone("cube_1", "slot 2"));
+}
+
+#[tokio::test(start_paused = true)]
+async fn rejection_feedback_reaches_the_planner_and_the_revision_runs() {
+    let world = FakeWorld::number_cubes();
+    let planner = ScriptedPlanner::new(plan(vec![step("s1", "cube_3", "slot 1")]))
+        .then(plan(vec![step("s1-rev", "cube_5", "slot 1")]));
+    let calls = planner.calls();
+    let approver = ScriptedApprover::new(
+        Some(world.clone()),
+        [Verdict::Reject {
+            feedback: "no, use the 5 instead".into(),
+        }],
+    );
+    let stack = fake_stack(
+        &world,
+        planner,
+        approver,
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let s = engine.run(TaskId::new("reject"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    let calls = calls.lock().unwrap();
+    match &calls[1] {
+        PlannerCall::Replan {
+            scope,
+            delta,
+            dialogue,
+        } => {
+            assert_eq!(*scope, ReplanScope::Local);
+            assert_eq!(
+                delta,
+                &Delta::Feedback {
+                    step_id: "s1".into(),
+                    text: "no, use the 5 instead".into()
+                }
+            );
+            assert!(
+                dialogue.iter().any(|t| t == "no, use the 5 instead"),
+                "{dialogue:?}"
+            );
+        }
+        other => panic!("expected a replan, got {other:?}"),
+    }
+    assert!(world.in_zone("cube_5", "slot 1"));
+    assert!(
+        !world.in_zone("cube_3", "slot 1"),
+        "the rejected object never moved"
+    );
+    // Nothing was sent between the rejection and the approval of the revision.
+    let log = world.log_entries();
+    let reject = log.iter().position(|l| l == "reject s1").unwrap();
+    let approve = log.iter().position(|l| l == "approve s1-rev").unwrap();
+    assert!(log[..approve].iter().all(|l| l != "send"), "{log:?}");
+    assert!(reject < approve);
+}
+
+#[tokio::test(start_paused = true)]
+async fn approval_on_means_no_send_before_approval() {
+    let world = FakeWorld::number_cubes();
+    // The human first corrects the place by a click, then approves.
+    let target = world.zone_centre("slot 4").unwrap();
+    let approver = ScriptedApprover::new(
+        Some(world.clone()),
+        [Verdict::Correct(Correction::Points {
+            pick: None,
+            place: Some(target),
+        })],
+    );
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![
+            step("s1", "cube_2", "slot 1"),
+            step("s2", "cube_4", "slot 2"),
+        ])),
+        approver,
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let s = engine.run(TaskId::new("approval"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!(s.corrections, 1);
+    assert!(
+        world.in_zone("cube_2", "slot 4"),
+        "the human's correction was executed"
+    );
+    let log = world.log_entries();
+    for stepid in ["s1", "s2"] {
+        let review = log
+            .iter()
+            .position(|l| *l == format!("review {stepid}"))
+            .unwrap();
+        let approve = log
+            .iter()
+            .position(|l| *l == format!("approve {stepid}"))
+            .unwrap();
+        let sends_between = log[review..approve].iter().filter(|l| *l == "send").count();
+        assert_eq!(
+            sends_between, 0,
+            "no send while {stepid} awaits approval: {log:?}"
+        );
+    }
+    let first_send = log.iter().position(|l| l == "send").unwrap();
+    let first_approve = log.iter().position(|l| l == "approve s1").unwrap();
+    assert!(first_approve < first_send, "{log:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn hardware_fault_aborts_with_the_arm_stopped() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone())).fail_on_send(3, ErrorKind::HardwareFault);
+    let record = arm.record();
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        ScriptedApprover::new(None, []),
+        arm,
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("fault"), "x").await.unwrap();
+    match &s.status {
+        TaskStatus::Aborted { reason } => assert!(reason.contains("injected fault"), "{reason}"),
+        other => panic!("expected abort, got {other:?}"),
+    }
+    assert_eq!(decisions(&mut events), ["abort"]);
+    assert_eq!(
+        s.reports[0].outcome.fault_kind(),
+        Some(ErrorKind::HardwareFault)
+    );
+    let rec = record.lock().unwrap();
+    assert_eq!(rec.sent.len(), 2, "nothing sent after the fault");
+    assert!(rec.stops >= 1, "stop() was called");
+    assert_eq!(world.log_entries().last().map(String::as_str), Some("stop"));
+}
+
+#[tokio::test(start_paused = true)]
+async fn ctrl_c_stops_the_arm_and_closes_the_journal() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone()));
+    let record = arm.record();
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        ScriptedApprover::never_answers(Some(world.clone())),
+        arm,
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let handle = engine.handle();
+    let store = engine.store();
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        handle.cancel();
+    });
+    let err = engine.run(TaskId::new("ctrl-c"), "x").await.unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Cancelled);
+    assert!(record.lock().unwrap().stops >= 1, "stop() was called");
+    assert!(record.lock().unwrap().sent.is_empty());
+    let journal = store.load(&TaskId::new("ctrl-c")).await.unwrap();
+    assert!(
+        matches!(
+            journal.last(),
+            Some(ace_core::Record::TaskFinished {
+                status: TaskStatus::Aborted { .. }
+            })
+        ),
+        "{:?}",
+        journal.last()
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn user_message_mid_run_replans_after_the_current_step() {
+    let world = FakeWorld::number_cubes();
+    let planner = ScriptedPlanner::new(plan(vec![
+        step("s1", "cube_1", "slot 1"),
+        step("s2", "cube_2", "slot 2"),
+    ]))
+    .then(plan(vec![step("u1", "cube_7", "slot 2")]));
+    let calls = planner.calls();
+    let stack = fake_stack(
+        &world,
+        planner,
+        ScriptedApprover::new(None, []),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let handle = engine.handle();
+    let mut events = engine.subscribe();
+    // The message arrives while step 1 runs (right after its mask is grounded).
+    let h = handle.clone();
+    let mut watch = engine.subscribe();
+    tokio::spawn(async move {
+        while let Ok(e) = watch.recv().await {
+            if matches!(e.kind, EventKind::Grounded { .. }) {
+                h.say("actually put the 7 in slot 2");
+                break;
+            }
+        }
+    });
+    let s = engine.run(TaskId::new("user"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    let mut order = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        match e.kind {
+            EventKind::Decided {
+                decision: Decision::Advance,
+                ..
+            } => order.push(format!("advance {}", e.step_id.unwrap())),
+            EventKind::UserMessage { .. } => order.push("user".into()),
+            EventKind::Planned { scope: Some(s), .. } => order.push(format!("planned {s:?}")),
+            _ => {}
+        }
+    }
+    assert_eq!(
+        order,
+        ["advance s1", "user", "planned Global", "advance u1"]
+    );
+    assert!(matches!(
+        &calls.lock().unwrap()[1],
+        PlannerCall::Replan { delta: Delta::UserMessage { text }, .. } if text == "actually put the 7 in slot 2"
+    ));
+    assert!(world.in_zone("cube_7", "slot 2") && !world.in_zone("cube_2", "slot 2"));
+}
+
+#[tokio::test(start_paused = true)]
+async fn dropped_frames_are_retried_and_reviewer_abort_ends_the_task() {
+    let world = FakeWorld::number_cubes();
+    let approver = ScriptedApprover::new(
+        None,
+        [Verdict::Abort {
+            reason: "stop now".into(),
+        }],
+    );
+    let mut stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        approver,
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    stack.camera = Box::new(ace_core::testkit::FakeCamera::new(world.clone()).drop_frame(2));
+    let mut engine = Engine::new(stack);
+    let s = engine.run(TaskId::new("abort"), "x").await.unwrap();
+    match s.status {
+        TaskStatus::Aborted { reason } => assert!(reason.contains("stop now"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn correction_by_click_regrounds_the_pick() {
+    let world = FakeWorld::number_cubes();
+    let six = world.object("cube_6").unwrap().centre();
+    let approver = ScriptedApprover::new(
+        None,
+        [Verdict::Correct(Correction::Points {
+            pick: Some(PixelPoint::new(six.x, six.y)),
+            place: None,
+        })],
+    );
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![step("s1", "cube_3", "slot 1")])),
+        approver,
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let s = engine.run(TaskId::new("click"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert!(
+        world.in_zone("cube_6", "slot 1"),
+        "the clicked object was moved"
+    );
+}
