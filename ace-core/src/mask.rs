@@ -191,13 +191,12 @@ impl BinaryMask {
 
     /// Number of pixels in the region.
     pub fn area(&self) -> usize {
-        // Summing bytes vectorises; a filter().count() does not.
-        self.data.iter().map(|&v| v as usize).sum()
+        count_where(&self.data, |v| v != 0)
     }
 
     /// Whether the region has no pixel.
     pub fn is_empty(&self) -> bool {
-        !self.data.iter().any(|&v| v != 0)
+        count_where(&self.data, |v| v != 0) == 0
     }
 
     /// Mean pixel position, or `None` when empty.
@@ -295,71 +294,122 @@ fn ratio(inter: usize, union: usize) -> f32 {
     }
 }
 
+// Counting kernels. A byte counter per 255-byte run cannot overflow, and a u8 fold is the form
+// the compiler turns into byte-wide compares and adds (16 lanes even on baseline x86-64); wider
+// accumulators measured 1.5–8× slower (see docs/benchmarks.md).
+const RUN: usize = 255;
+
+#[inline(always)]
+fn count_where(data: &[u8], pred: impl Fn(u8) -> bool) -> usize {
+    data.chunks(RUN)
+        .map(|c| c.iter().fold(0u8, |a, &p| a.wrapping_add(pred(p) as u8)) as usize)
+        .sum()
+}
+
+#[inline(always)]
 fn inter_union(
     a: &[u8],
     b: &[u8],
     in_a: impl Fn(u8) -> bool,
     in_b: impl Fn(u8) -> bool,
 ) -> (usize, usize) {
-    // Counting in u32 lanes over chunks keeps the loop branch-free and vectorised.
+    // Two counters per lane over fixed 32-byte blocks, folded every 255 blocks: measured faster
+    // than the single-counter fold here because both inputs are loaded once per block.
+    const LANES: usize = 32;
     let mut inter = 0usize;
     let mut union = 0usize;
-    for (ca, cb) in a.chunks(4096).zip(b.chunks(4096)) {
-        let mut i = 0u32;
-        let mut u = 0u32;
-        for (&x, &y) in ca.iter().zip(cb) {
-            let p = in_a(x) as u32;
-            let q = in_b(y) as u32;
-            i += p & q;
-            u += p | q;
+    for (ca, cb) in a.chunks(LANES * RUN).zip(b.chunks(LANES * RUN)) {
+        let mut ai = [0u8; LANES];
+        let mut au = [0u8; LANES];
+        let (ba, ta) = ca.as_chunks::<LANES>();
+        let (bb, tb) = cb.as_chunks::<LANES>();
+        for (xa, xb) in ba.iter().zip(bb) {
+            for i in 0..LANES {
+                let p = in_a(xa[i]) as u8;
+                let q = in_b(xb[i]) as u8;
+                ai[i] = ai[i].wrapping_add(p & q);
+                au[i] = au[i].wrapping_add(p | q);
+            }
         }
-        inter += i as usize;
-        union += u as usize;
+        inter += ai.iter().map(|&v| v as usize).sum::<usize>();
+        union += au.iter().map(|&v| v as usize).sum::<usize>();
+        for (&x, &y) in ta.iter().zip(tb) {
+            let (p, q) = (in_a(x), in_b(y));
+            inter += (p && q) as usize;
+            union += (p || q) as usize;
+        }
     }
     (inter, union)
 }
 
+#[inline(always)]
 fn centroid_of(data: &[u8], width: u32, inside: impl Fn(u8) -> bool) -> Option<PixelPoint> {
+    // Column counts (u32 so any height fits) and per-row counts: both loops vectorise, and
+    // the x and y sums then take one pass over width + height values.
+    let w = width as usize;
+    // u16 column counts vectorise twice as wide as u32; taller masks fall back to u32 sums.
+    if data.len() / w.max(1) > u16::MAX as usize {
+        return centroid_wide(data, width, inside);
+    }
+    let mut cols = vec![0u16; w];
     let mut n = 0u64;
-    let mut sx = 0u64;
     let mut sy = 0u64;
-    for (y, row) in data.chunks(width as usize).enumerate() {
-        let mut rn = 0u64;
-        let mut rx = 0u64;
-        for (x, &v) in row.iter().enumerate() {
-            let m = inside(v) as u64;
-            rn += m;
-            rx += m * x as u64;
+    for (y, row) in data.chunks_exact(w).enumerate() {
+        for (c, &p) in cols.iter_mut().zip(row) {
+            *c += inside(p) as u16;
         }
+        let rn = count_where(row, &inside) as u64;
         n += rn;
-        sx += rx;
         sy += rn * y as u64;
+    }
+    if n == 0 {
+        return None;
+    }
+    let sx: u64 = cols
+        .iter()
+        .enumerate()
+        .map(|(x, &c)| x as u64 * c as u64)
+        .sum();
+    Some(PixelPoint::new(sx as f32 / n as f32, sy as f32 / n as f32))
+}
+
+fn centroid_wide(data: &[u8], width: u32, inside: impl Fn(u8) -> bool) -> Option<PixelPoint> {
+    let (mut n, mut sx, mut sy) = (0u64, 0u64, 0u64);
+    for (i, &p) in data.iter().enumerate() {
+        if inside(p) {
+            n += 1;
+            sx += (i % width as usize) as u64;
+            sy += (i / width as usize) as u64;
+        }
     }
     (n > 0).then(|| PixelPoint::new(sx as f32 / n as f32, sy as f32 / n as f32))
 }
 
+#[inline(always)]
 fn bbox_of(data: &[u8], width: u32, height: u32, inside: impl Fn(u8) -> bool) -> Option<BBox> {
+    let w = width as usize;
     let mut b: Option<BBox> = None;
     for y in 0..height {
-        let row = &data[(y * width) as usize..((y + 1) * width) as usize];
-        let first = row.iter().position(|&v| inside(v));
-        if let Some(x0) = first {
-            let x1 = row.iter().rposition(|&v| inside(v)).unwrap_or(x0) + 1;
-            b = Some(match b {
-                None => BBox {
-                    x0: x0 as u32,
-                    y0: y,
-                    x1: x1 as u32,
-                    y1: y + 1,
-                },
-                Some(bb) => BBox {
-                    x0: bb.x0.min(x0 as u32),
-                    y0: bb.y0,
-                    x1: bb.x1.max(x1 as u32),
-                    y1: y + 1,
-                },
-            });
+        let row = &data[y as usize * w..(y as usize + 1) * w];
+        if count_where(row, &inside) == 0 {
+            continue;
         }
+        let x0 = row.iter().position(|&v| inside(v)).unwrap_or(0) as u32;
+        let x1 = row.iter().rposition(|&v| inside(v)).unwrap_or(0) as u32 + 1;
+        b = Some(match b {
+            None => BBox {
+                x0,
+                y0: y,
+                x1,
+                y1: y + 1,
+            },
+            Some(bb) => BBox {
+                x0: bb.x0.min(x0),
+                y0: bb.y0,
+                x1: bb.x1.max(x1),
+                y1: y + 1,
+            },
+        });
     }
     b
 }
@@ -484,12 +534,8 @@ impl GoalMask {
             .data
             .iter()
             .zip(&place.data)
-            .map(|(&p, &q)| {
-                // Branch-free select: pick wins, then place, else 0.
-                let pick_v = p * PICK_VALUE;
-                let place_v = q * PLACE_VALUE;
-                if p != 0 { pick_v } else { place_v }
-            })
+            // Branch-free select on 0/1 bytes: pick wins, then place, else 0.
+            .map(|(&p, &q)| (p * PICK_VALUE) | (q * PLACE_VALUE & !(p * PLACE_VALUE)))
             .collect();
         Ok(GoalMask {
             width: pick.width,
@@ -558,7 +604,7 @@ impl GoalMask {
     /// Number of pixels of a role.
     pub fn area(&self, role: MaskRole) -> usize {
         let v = role.value();
-        self.data.iter().map(|&p| (p == v) as usize).sum()
+        count_where(&self.data, |p| p == v)
     }
 
     /// Mean pixel position of a role, or `None` when that region is empty.
