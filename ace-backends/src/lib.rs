@@ -1,1 +1,27 @@
-//! placeholder
+//! # ace-backends
+//!
+//! Backends for ACE, one module per backend, each behind a cargo feature, registered into an
+//! [`ace_core::Registry`] by [`register_builtin`]. A disabled feature leaves its kind out of the
+//! registry, so a config naming it gets the list of kinds that are built in.
+#![deny(missing_docs)]
+
+use ace_core::Registry;
+
+/// Registers every backend enabled in this build.
+pub fn register_builtin(registry: &mut Registry) {
+    let _ = registry;
+}
+
+/// `Registry::with_builtin()`: a registry with ace-core's kinds and this crate's enabled ones.
+pub trait RegistryExt {
+    /// The registry with every built-in backend.
+    fn with_builtin() -> Registry;
+}
+
+impl RegistryExt for Registry {
+    fn with_builtin() -> Registry {
+        let mut r = Registry::new();
+        register_builtin(&mut r);
+        r
+    }
+}

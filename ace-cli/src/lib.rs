@@ -1,1 +1,70 @@
-//! placeholder
+//! The `ace` command line, and [`run_with`] for labs that build their own `ace` binary with
+//! extra backends:
+//!
+//! ```no_run
+//! fn main() -> std::process::ExitCode {
+//!     ace_cli::run_with(|registry| {
+//!         // registry.grounder("my-sam", |cfg: MyConfig, ctx| Ok(Box::new(MySam::new(cfg)?)));
+//!         let _ = registry;
+//!     })
+//! }
+//! ```
+#![deny(missing_docs)]
+
+mod cli;
+mod print;
+mod run;
+
+use std::process::ExitCode;
+
+use ace_core::Registry;
+
+pub use cli::Cli;
+
+/// The registry of everything this build of `ace` knows: ace-core's own kinds and the enabled
+/// cargo features of ace-backends.
+pub fn builtin_registry() -> Registry {
+    let mut r = Registry::new();
+    ace_backends::register_builtin(&mut r);
+    r
+}
+
+/// Runs the `ace` command line with the built-in backends plus whatever `register` adds.
+pub fn run_with(register: impl FnOnce(&mut Registry)) -> ExitCode {
+    use clap::Parser;
+    let cli = Cli::parse();
+    init_tracing(cli.verbose);
+    let mut registry = builtin_registry();
+    register(&mut registry);
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match rt.block_on(cli::dispatch(cli, registry)) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn init_tracing(verbose: u8) {
+    let default = match verbose {
+        0 => "warn",
+        1 => "info,ace_core=debug",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("ACE_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}

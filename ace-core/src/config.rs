@@ -204,10 +204,10 @@ impl EngineConfig {
                 "{source}: [engine] key `{key}`: {why}"
             )))
         };
-        if !(self.place_iou > 0.0 && self.place_iou <= 1.0) {
+        if self.place_iou.is_nan() || self.place_iou <= 0.0 || self.place_iou > 1.0 {
             return bad("place_iou", "expected a number in (0, 1]");
         }
-        if !(self.stay_iou > 0.0 && self.stay_iou <= 1.0) {
+        if self.stay_iou.is_nan() || self.stay_iou <= 0.0 || self.stay_iou > 1.0 {
             return bad("stay_iou", "expected a number in (0, 1]");
         }
         if self.max_ticks == 0 {
@@ -222,7 +222,7 @@ impl EngineConfig {
         if self.max_review_rounds == 0 {
             return bad("max_review_rounds", "expected at least 1");
         }
-        if !(self.planner_timeout_s > 0.0) {
+        if self.planner_timeout_s.is_nan() || self.planner_timeout_s <= 0.0 {
             return bad("planner_timeout_s", "expected a positive number of seconds");
         }
         Ok(())

@@ -535,7 +535,7 @@ impl GoalMask {
             .iter()
             .zip(&place.data)
             // Branch-free select on 0/1 bytes: pick wins, then place, else 0.
-            .map(|(&p, &q)| (p * PICK_VALUE) | (q * PLACE_VALUE & !(p * PLACE_VALUE)))
+            .map(|(&p, &q)| (p * PICK_VALUE) | ((q * PLACE_VALUE) & !(p * PLACE_VALUE)))
             .collect();
         Ok(GoalMask {
             width: pick.width,
@@ -660,8 +660,8 @@ impl GoalMask {
                 || at(x, y - 1) != v
                 || at(x, y + 1) != v;
             let alpha = if edge { 1.0 } else { 0.45 };
-            for c in 0..3 {
-                px.0[c] = (px.0[c] as f32 * (1.0 - alpha) + colour[c] as f32 * alpha) as u8;
+            for (p, &c) in px.0.iter_mut().zip(&colour) {
+                *p = (*p as f32 * (1.0 - alpha) + c as f32 * alpha) as u8;
             }
         }
         Ok(out)

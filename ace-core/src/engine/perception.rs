@@ -28,6 +28,9 @@ enum Command {
     Halt(oneshot::Sender<()>),
 }
 
+/// The task, which gives the camera and tracker back when it ends.
+pub(crate) type PerceptionTask = tokio::task::JoinHandle<(Box<dyn Camera>, Box<dyn Tracker>)>;
+
 /// A handle on the perception task.
 #[derive(Clone)]
 pub(crate) struct Perception {
@@ -55,10 +58,7 @@ impl Perception {
     pub(crate) fn spawn(
         mut camera: Box<dyn Camera>,
         mut tracker: Box<dyn Tracker>,
-    ) -> (
-        Self,
-        tokio::task::JoinHandle<(Box<dyn Camera>, Box<dyn Tracker>)>,
-    ) {
+    ) -> (Self, PerceptionTask) {
         let (tx, mut rx) = mpsc::channel::<Command>(8);
         let (latest_tx, latest) = watch::channel::<Latest>(None);
         let handle = tokio::spawn(async move {

@@ -115,7 +115,7 @@ mod tests {
         let pick = rect(60, 60, 70, 70);
         let first = free_spot_in_zone(&zone, &pick, &[]).unwrap();
         let taken = pick.moved_to(first).unwrap();
-        let second = free_spot_in_zone(&zone, &pick, &[taken.clone()]).unwrap();
+        let second = free_spot_in_zone(&zone, &pick, std::slice::from_ref(&taken)).unwrap();
         let fp = pick.moved_to(second).unwrap();
         assert_eq!(fp.intersection_area(&taken).unwrap(), 0);
         assert_eq!(fp.intersection_area(&zone).unwrap(), fp.area());

@@ -542,7 +542,7 @@ impl Run {
                     clamped |= sent != *action;
                     ticks += 1;
                     let latest = if lockstep {
-                        if ticks % cfg.track_every == 0 {
+                        if ticks.is_multiple_of(cfg.track_every) {
                             Some(perception.step().await?)
                         } else {
                             None
@@ -669,8 +669,8 @@ fn mean_colour(frame: &Frame, region: &BinaryMask) -> [u8; 3] {
     if region.size() == frame.size() {
         for (x, y, px) in frame.rgb.enumerate_pixels() {
             if region.get(x, y) {
-                for c in 0..3 {
-                    sum[c] += px.0[c] as u64;
+                for (s, &v) in sum.iter_mut().zip(&px.0) {
+                    *s += v as u64;
                 }
                 n += 1;
             }

@@ -1,0 +1,90 @@
+//! Argument parsing and dispatch.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use ace_core::{Registry, Slot, StackConfig};
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+
+/// ACE: agentic, closed-loop tabletop manipulation.
+#[derive(Debug, Parser)]
+#[command(name = "ace", version, about)]
+pub struct Cli {
+    /// More log output on stderr (-v, -vv); `ACE_LOG` overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run an instruction end to end on the configured stack.
+    Run(RunArgs),
+    /// Validate a stack file without running it.
+    Check {
+        /// The stack file.
+        config: PathBuf,
+    },
+    /// List the backend kinds this build knows, per slot.
+    Kinds,
+}
+
+/// `ace run` arguments.
+#[derive(Debug, Args)]
+pub(crate) struct RunArgs {
+    /// The stack file.
+    #[arg(short, long)]
+    pub(crate) config: PathBuf,
+    /// The instruction, e.g. "make an equation that equals 7".
+    #[arg(required_unless_present = "resume")]
+    pub(crate) instruction: Option<String>,
+    /// Seed for the simulator and noisy backends.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Override `[approval] kind` (auto, terminal, oracle, …).
+    #[arg(long)]
+    pub(crate) approval: Option<String>,
+    /// Name of the task (its run directory); default: derived from the time and seed.
+    #[arg(long)]
+    pub(crate) task: Option<String>,
+    /// Resume the named task from its journal instead of starting a new one.
+    #[arg(long, conflicts_with = "instruction")]
+    pub(crate) resume: Option<String>,
+    /// Write the run summary as JSON to this file (`-` for stdout).
+    #[arg(long)]
+    pub(crate) json: Option<PathBuf>,
+    /// Print no per-transition lines.
+    #[arg(short, long)]
+    pub(crate) quiet: bool,
+}
+
+/// Parses a stack file and applies the registry's validation.
+pub(crate) fn load_config(path: &PathBuf, registry: &Registry) -> anyhow::Result<StackConfig> {
+    let cfg = StackConfig::from_file(path)?;
+    registry
+        .validate(&cfg)
+        .with_context(|| format!("{} is not a valid stack", path.display()))?;
+    Ok(cfg)
+}
+
+pub(crate) async fn dispatch(cli: Cli, registry: Registry) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Check { config } => {
+            let cfg = load_config(&config, &registry)?;
+            println!("{}: ok", config.display());
+            for slot in Slot::ALL {
+                println!("  [{slot}] kind = \"{}\"", cfg.slot(slot).kind);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Kinds => {
+            for slot in Slot::ALL {
+                println!("[{slot}] {}", registry.kinds(slot).join(", "));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Run(args) => crate::run::run(args, registry).await,
+    }
+}

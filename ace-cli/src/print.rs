@@ -1,0 +1,98 @@
+//! One line per engine transition, for people.
+
+use ace_core::{Event, EventKind};
+
+/// Renders an event as one line, or `None` for events too fine-grained to print.
+pub(crate) fn line(e: &Event) -> Option<String> {
+    let step = e
+        .step_id
+        .as_deref()
+        .map(|s| format!("[{s}] "))
+        .unwrap_or_default();
+    let t = e.at.as_secs_f32();
+    let body = match &e.kind {
+        EventKind::TaskStarted {
+            instruction,
+            resumed,
+        } => {
+            format!(
+                "{} task: {instruction}",
+                if *resumed { "resuming" } else { "starting" }
+            )
+        }
+        EventKind::SceneSurveyed { objects, zones } => {
+            format!("scene: {objects} objects, {zones} zones")
+        }
+        EventKind::Planned {
+            scope,
+            steps,
+            message,
+        } => {
+            let head = match scope {
+                None => "plan".to_string(),
+                Some(s) => format!("revised ({s:?})"),
+            };
+            let mut s = format!("{head}: {} step(s)", steps.len());
+            for (i, st) in steps.iter().enumerate() {
+                s.push_str(&format!("\n          {}. {st}", i + 1));
+            }
+            if let Some(m) = message {
+                s.push_str(&format!("\n          planner: {m}"));
+            }
+            s
+        }
+        EventKind::StepStarted {
+            description,
+            attempt,
+        } => format!("step (attempt {attempt}): {description}"),
+        EventKind::Grounded {
+            pick_score,
+            pick_area,
+            place_area,
+            repaired,
+            artifact,
+        } => format!(
+            "mask{}: pick {pick_area} px (score {pick_score:.2}), place {place_area} px{}",
+            if *repaired { " repaired" } else { "" },
+            artifact
+                .as_ref()
+                .map(|a| format!(" -> {a}"))
+                .unwrap_or_default()
+        ),
+        EventKind::ReviewRequested { .. } => return None,
+        EventKind::Reviewed { verdict, feedback } => {
+            format!(
+                "review: {verdict}{}",
+                feedback
+                    .as_ref()
+                    .map(|f| format!(" — \"{f}\""))
+                    .unwrap_or_default()
+            )
+        }
+        EventKind::TrackingStarted => "tracking".to_string(),
+        EventKind::ChunkExecuted { .. } => return None,
+        EventKind::Verified {
+            outcome,
+            place_iou,
+            pick_iou,
+        } => {
+            format!(
+                "verified: {} (place IoU {place_iou:.2}, pick IoU {pick_iou:.2})",
+                outcome.name()
+            )
+        }
+        EventKind::Decided {
+            decision,
+            retries,
+            repairs,
+            replans,
+        } => format!(
+            "decision: {} (retries {retries}, repairs {repairs}, replans {replans})",
+            decision.name()
+        ),
+        EventKind::UserMessage { text } => format!("user: {text}"),
+        EventKind::ArmStopped { reason } => format!("arm stopped ({reason})"),
+        EventKind::TaskFinished { status } => format!("finished: {status:?}"),
+    };
+    Some(format!("{t:7.2}s {step}{body}"))
+}
