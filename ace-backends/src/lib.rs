@@ -7,8 +7,17 @@
 
 use ace_core::Registry;
 
+#[cfg(feature = "rules")]
+pub mod rules;
+#[cfg(feature = "so101")]
+pub mod so101;
+
 /// Registers every backend enabled in this build.
 pub fn register_builtin(registry: &mut Registry) {
+    #[cfg(feature = "rules")]
+    rules::register(registry);
+    #[cfg(feature = "so101")]
+    so101::register(registry);
     let _ = registry;
 }
 
