@@ -7,8 +7,15 @@
 
 use ace_core::Registry;
 
+pub mod kinematics;
+#[cfg(feature = "mask-ik")]
+pub mod mask_ik;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
+pub mod rng;
 #[cfg(feature = "rules")]
 pub mod rules;
+pub mod sim;
 #[cfg(feature = "so101")]
 pub mod so101;
 
@@ -18,6 +25,10 @@ pub fn register_builtin(registry: &mut Registry) {
     rules::register(registry);
     #[cfg(feature = "so101")]
     so101::register(registry);
+    #[cfg(feature = "mujoco")]
+    mujoco::register(registry);
+    #[cfg(feature = "mask-ik")]
+    mask_ik::register(registry);
     let _ = registry;
 }
 

@@ -173,7 +173,7 @@ fn default_runs() -> PathBuf {
 }
 
 macro_rules! slot_methods {
-    ($($method:ident, $field:ident, $tr:ident, $variant:ident;)*) => {
+    ($($method:ident, $build:ident, $field:ident, $tr:ident, $variant:ident;)*) => {
         impl Registry {
             $(
                 #[doc = concat!("Registers a `", stringify!($tr), "` factory under `kind`, with its typed config `C`.")]
@@ -184,6 +184,11 @@ macro_rules! slot_methods {
                 {
                     self.$field.insert(kind, factory);
                     self
+                }
+
+                #[doc = concat!("Builds one `", stringify!($tr), "` from its slot config (decoding its keys; no I/O).")]
+                pub fn $build(&self, cfg: &SlotConfig, ctx: &BuildContext) -> Result<Box<dyn $tr>> {
+                    (self.$field.entry(cfg)?.build)(cfg, ctx)
                 }
             )*
 
@@ -204,14 +209,14 @@ macro_rules! slot_methods {
 }
 
 slot_methods! {
-    planner, planners, Planner, Planner;
-    grounder, grounders, Grounder, Grounder;
-    tracker, trackers, Tracker, Tracker;
-    policy, policies, VaPolicy, Policy;
-    arm, arms, Arm, Arm;
-    camera, cameras, Camera, Camera;
-    approver, approvers, Approver, Approval;
-    memory, memories, MemoryStore, Memory;
+    planner, build_planner, planners, Planner, Planner;
+    grounder, build_grounder, grounders, Grounder, Grounder;
+    tracker, build_tracker, trackers, Tracker, Tracker;
+    policy, build_policy, policies, VaPolicy, Policy;
+    arm, build_arm, arms, Arm, Arm;
+    camera, build_camera, cameras, Camera, Camera;
+    approver, build_approver, approvers, Approver, Approval;
+    memory, build_memory, memories, MemoryStore, Memory;
 }
 
 /// A built stack: one backend per slot plus the engine's config.

@@ -298,6 +298,9 @@ pub struct PolicyInput<'a> {
     pub mask: &'a GoalMask,
     /// The arm's joints and limits.
     pub arm: &'a ArmInfo,
+    /// How many actions of the previous chunk were executed (receding horizon: the engine runs
+    /// only a prefix of each chunk); 0 on the first call of a primitive.
+    pub executed: usize,
 }
 
 /// The task-agnostic vision-action policy `π_VA(I_t, q_t, M_{k,t}) → a_{t:t+K-1}`.

@@ -511,6 +511,7 @@ impl Run {
             let mut ticks = 0u32;
             let mut lost = 0u32;
             let mut tracked = true;
+            let mut executed = 0usize;
             loop {
                 let joints = parts.arm.lock().await.observe().await?;
                 let chunk = policy
@@ -519,6 +520,7 @@ impl Run {
                         joints: &joints,
                         mask: &mask,
                         arm: arm_info,
+                        executed,
                     })
                     .await?;
                 if chunk.actions.is_empty() {
@@ -529,6 +531,7 @@ impl Run {
                         .with_operation("VaPolicy::act"));
                 }
                 let n = chunk.actions.len().min(cfg.execute_horizon as usize);
+                executed = n;
                 let done = chunk.done_hint && n == chunk.actions.len();
                 let mut clamped = false;
                 for action in &chunk.actions[..n] {

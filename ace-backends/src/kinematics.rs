@@ -1,0 +1,276 @@
+//! SO-101 kinematics: forward kinematics of the official joint origins and a damped
+//! least-squares inverse kinematics for a top-down grasp pose.
+//!
+//! The chain (body offsets and orientations, joint axes, ranges) is the official SO-101
+//! description's (TheRobotStudio/SO-ARM100, `so101_new_calib`), the same values the project's
+//! MJCF uses; the tool point is the `grasp_center` between the jaw pads. Used by the `mask-ik`
+//! policy (which must not peek into the simulator) and by the real arm's workspace check.
+
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector5};
+
+/// Number of arm joints (the gripper is separate).
+pub const ARM_JOINTS: usize = 5;
+
+/// One link: the child body's pose in its parent, then a rotation about local z by the joint.
+#[derive(Debug, Clone, Copy)]
+struct Link {
+    pos: [f64; 3],
+    /// (w, x, y, z)
+    quat: [f64; 4],
+}
+
+const LINKS: [Link; ARM_JOINTS] = [
+    Link {
+        pos: [0.0388353, -8.97657e-09, 0.0624],
+        quat: [0.0, 0.0, -1.0, 0.0],
+    },
+    Link {
+        pos: [-0.0303992, -0.0182778, -0.0542],
+        quat: [0.5, -0.5, -0.5, -0.5],
+    },
+    Link {
+        pos: [-0.11257, -0.028, 0.0],
+        quat: [0.707107, 0.0, 0.0, 0.707107],
+    },
+    Link {
+        pos: [-0.1349, 0.0052, 0.0],
+        quat: [0.707107, 0.0, 0.0, -0.707107],
+    },
+    Link {
+        pos: [0.0, -0.0611, 0.0181],
+        quat: [0.0172091, -0.0172091, 0.706897, 0.706897],
+    },
+];
+
+/// The grasp point between the pads, in the gripper (wrist_roll) frame.
+pub const GRASP_CENTER: [f64; 3] = [0.0046, 0.0, -0.095];
+
+/// Joint names in command order, as LeRobot names the SO-101's motors 1–5.
+pub const JOINT_NAMES: [&str; ARM_JOINTS] = [
+    "shoulder_pan",
+    "shoulder_lift",
+    "elbow_flex",
+    "wrist_flex",
+    "wrist_roll",
+];
+
+/// Joint ranges in radians (zero = middle of the range).
+pub const JOINT_RANGES: [(f64, f64); ARM_JOINTS] = [
+    (-1.91986, 1.91986),
+    (-1.74533, 1.74533),
+    (-1.69, 1.69),
+    (-1.65806, 1.65806),
+    (-2.74385, 2.84121),
+];
+
+/// Gripper joint range in radians: closed at the low end.
+pub const GRIPPER_RANGE: (f64, f64) = (-0.17453, 1.74533);
+
+fn link_pose(l: &Link) -> Isometry3<f64> {
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        l.quat[0], l.quat[1], l.quat[2], l.quat[3],
+    ));
+    Isometry3::from_parts(Translation3::new(l.pos[0], l.pos[1], l.pos[2]), q)
+}
+
+/// The pose of the gripper frame (wrist_roll body) in the arm's base frame.
+pub fn gripper_pose(q: &[f64; ARM_JOINTS]) -> Isometry3<f64> {
+    let mut t = Isometry3::identity();
+    for (l, &qi) in LINKS.iter().zip(q) {
+        t = t * link_pose(l) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), qi);
+    }
+    t
+}
+
+/// The grasp point in the base frame.
+pub fn grasp_point(q: &[f64; ARM_JOINTS]) -> Point3<f64> {
+    gripper_pose(q) * Point3::from(GRASP_CENTER)
+}
+
+/// What the inverse kinematics aims for.
+#[derive(Debug, Clone, Copy)]
+pub struct IkTarget {
+    /// Where the grasp point should be (base frame).
+    pub position: Point3<f64>,
+    /// Weight of pointing the approach axis (gripper −z) straight down; 0 ignores orientation.
+    pub down_weight: f64,
+    /// Desired closing direction (gripper +x) in the horizontal plane, e.g. a cube face normal;
+    /// `None` leaves the roll free.
+    pub closing_dir: Option<Vector3<f64>>,
+}
+
+/// How well a solution meets its target.
+#[derive(Debug, Clone, Copy)]
+pub struct IkSolution {
+    /// Joint angles, radians.
+    pub q: [f64; ARM_JOINTS],
+    /// Remaining position error, metres.
+    pub position_error: f64,
+    /// Angle between the approach axis and straight down, radians.
+    pub tilt: f64,
+}
+
+const LAMBDA2: f64 = 1e-4;
+const MAX_STEP: f64 = 0.2;
+const ITERATIONS: usize = 200;
+
+fn residual(q: &[f64; ARM_JOINTS], t: &IkTarget) -> Vec<f64> {
+    let pose = gripper_pose(q);
+    let p = pose * Point3::from(GRASP_CENTER);
+    let e = t.position - p;
+    let mut r = vec![e.x, e.y, e.z];
+    if t.down_weight > 0.0 {
+        // Approach axis is gripper −z; want it along world −z.
+        let a = pose.rotation * -Vector3::z();
+        let d = a - (-Vector3::z());
+        r.extend([-d.x * t.down_weight, -d.y * t.down_weight]);
+    }
+    if let Some(c) = t.closing_dir {
+        let x = pose.rotation * Vector3::x();
+        let a = pose.rotation * -Vector3::z();
+        // Only the component orthogonal to the approach axis fixes roll.
+        let c = (c - a * c.dot(&a)).try_normalize(1e-9).unwrap_or(c);
+        // Either sign of the closing direction grips the same faces.
+        let c = if x.dot(&c) < 0.0 { -c } else { c };
+        let d = c - x;
+        r.extend([d.x * 0.3, d.y * 0.3, d.z * 0.3]);
+    }
+    r
+}
+
+/// Damped least squares with a numerical Jacobian, joint-limit clamping and freezing of joints
+/// that a step would push past their limit. Starts from `seed`.
+pub fn solve(target: &IkTarget, seed: &[f64; ARM_JOINTS]) -> IkSolution {
+    let mut q = *seed;
+    let n = ARM_JOINTS;
+    for _ in 0..ITERATIONS {
+        let r = residual(&q, target);
+        let pos_err = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+        if pos_err < 1e-5 && r[3..].iter().all(|v| v.abs() < 1e-4) {
+            break;
+        }
+        let m = r.len();
+        // J = -d r / d q  (so that dq = J^T (J J^T + λ²I)^-1 r reduces r).
+        let h = 1e-6;
+        let mut jac = nalgebra::DMatrix::<f64>::zeros(m, n);
+        for j in 0..n {
+            let mut qp = q;
+            qp[j] += h;
+            let rp = residual(&qp, target);
+            for i in 0..m {
+                jac[(i, j)] = -(rp[i] - r[i]) / h;
+            }
+        }
+        let rv = nalgebra::DVector::from_vec(r);
+        let mut free = [true; ARM_JOINTS];
+        let mut dq = dls(&jac, &rv, &free);
+        // Freeze joints at a limit that the step pushes further, then solve again.
+        let mut changed = false;
+        for j in 0..n {
+            let (lo, hi) = JOINT_RANGES[j];
+            if (q[j] <= lo + 1e-9 && dq[j] < 0.0) || (q[j] >= hi - 1e-9 && dq[j] > 0.0) {
+                free[j] = false;
+                changed = true;
+            }
+        }
+        if changed {
+            dq = dls(&jac, &rv, &free);
+        }
+        let scale = dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let k = if scale > MAX_STEP {
+            MAX_STEP / scale
+        } else {
+            1.0
+        };
+        for j in 0..n {
+            let (lo, hi) = JOINT_RANGES[j];
+            q[j] = (q[j] + k * dq[j]).clamp(lo, hi);
+        }
+    }
+    let pose = gripper_pose(&q);
+    let p = pose * Point3::from(GRASP_CENTER);
+    let a = pose.rotation * -Vector3::z();
+    IkSolution {
+        q,
+        position_error: (target.position - p).norm(),
+        tilt: a.dot(&-Vector3::z()).clamp(-1.0, 1.0).acos(),
+    }
+}
+
+fn dls(
+    jac: &nalgebra::DMatrix<f64>,
+    r: &nalgebra::DVector<f64>,
+    free: &[bool; ARM_JOINTS],
+) -> Vector5<f64> {
+    let mut j = jac.clone();
+    for (c, f) in free.iter().enumerate() {
+        if !f {
+            j.column_mut(c).fill(0.0);
+        }
+    }
+    let m = j.nrows();
+    let jjt = &j * j.transpose() + nalgebra::DMatrix::<f64>::identity(m, m) * LAMBDA2;
+    let y = jjt
+        .lu()
+        .solve(r)
+        .unwrap_or_else(|| nalgebra::DVector::zeros(m));
+    let dq = j.transpose() * y;
+    Vector5::from_iterator(dq.iter().copied())
+}
+
+/// A seed for IK towards `p`: pan pointed at the target, the rest at a folded-over pose.
+pub fn seed_towards(p: &Point3<f64>) -> [f64; ARM_JOINTS] {
+    // The pan joint's axis points down (world −z), so positive pan turns towards −y.
+    let pan = -(p.y).atan2(p.x - LINKS[0].pos[0]);
+    [
+        pan.clamp(JOINT_RANGES[0].0, JOINT_RANGES[0].1),
+        -1.2,
+        1.0,
+        1.2,
+        0.0,
+    ]
+}
+
+/// The rotation of the gripper frame, for tests and diagnostics.
+pub fn gripper_rotation(q: &[f64; ARM_JOINTS]) -> Matrix3<f64> {
+    gripper_pose(q).rotation.to_rotation_matrix().into_inner()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_pose_matches_the_official_gripperframe() {
+        // The official gripperframe site at q = 0 sits at (0.391, 0, 0.226).
+        let site = gripper_pose(&[0.0; 5]) * Point3::new(-0.0079, -0.000218121, -0.0981274);
+        assert!(
+            (site - Point3::new(0.3914, 0.0, 0.2265)).norm() < 2e-3,
+            "{site}"
+        );
+    }
+
+    #[test]
+    fn ik_reaches_top_down_across_the_table() {
+        for (x, y) in [
+            (0.17, 0.17),
+            (0.22, -0.09),
+            (0.22, 0.0),
+            (0.15, -0.17),
+            (0.25, 0.05),
+        ] {
+            let target = IkTarget {
+                position: Point3::new(x, y, 0.0125),
+                down_weight: 0.5,
+                closing_dir: None,
+            };
+            let s = solve(&target, &seed_towards(&target.position));
+            assert!(
+                s.position_error < 2e-3,
+                "({x}, {y}): error {}",
+                s.position_error
+            );
+            assert!(s.tilt < 0.15, "({x}, {y}): tilt {}", s.tilt);
+        }
+    }
+}

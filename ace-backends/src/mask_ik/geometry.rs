@@ -1,0 +1,178 @@
+//! From a goal mask, depth and the camera model to 3-D pick and place targets.
+//!
+//! Task-agnostic: only the mask, the depth map, the camera's intrinsics and extrinsics and the
+//! table height are used. The pick target is the centre of the object under the pick region
+//! (its top face gives x, y, height and yaw); the place target puts that centre where the
+//! place footprint says, on whatever surface lies under it.
+
+use ace_core::{BinaryMask, Error, Frame, MaskRole, PixelPoint, Result};
+use nalgebra::{Point3, Vector3};
+
+/// Where to grasp and where to release.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Targets {
+    /// Object centre to grasp, world frame.
+    pub pick: Point3<f64>,
+    /// Rotation of the object about z, radians in [-π/4, π/4): its faces' orientation.
+    pub yaw: f64,
+    /// Where the object's centre goes, world frame.
+    pub place: Point3<f64>,
+    /// Height of the object, metres.
+    pub height: f64,
+}
+
+fn need_geometry(frame: &Frame) -> Result<(&ace_core::DepthMap, nalgebra::Isometry3<f64>)> {
+    let depth = frame.depth.as_ref().ok_or_else(|| {
+        Error::unsupported(
+            "mask-ik needs depth: enable it on the camera (e.g. [camera] depth = true)",
+        )
+    })?;
+    let ext = frame.extrinsics.ok_or_else(|| {
+        Error::unsupported("mask-ik needs the camera's extrinsics (a calibrated camera pose)")
+    })?;
+    Ok((depth, ext))
+}
+
+/// World points seen in a region (pixels with a depth reading).
+pub fn region_points(frame: &Frame, region: &BinaryMask) -> Result<Vec<Point3<f64>>> {
+    let (depth, ext) = need_geometry(frame)?;
+    let (w, h) = region.size();
+    let mut out = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            if region.get(x, y)
+                && let Some(d) = depth.at(x, y)
+            {
+                let cam = frame
+                    .intrinsics
+                    .unproject(PixelPoint::new(x as f32, y as f32), d as f64);
+                out.push(ext * cam);
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let i = ((v.len() - 1) as f64 * p).round() as usize;
+    v[i]
+}
+
+/// The ray through a pixel, intersected with the horizontal plane at height `z`.
+fn ray_at_height(frame: &Frame, px: PixelPoint, z: f64) -> Result<Point3<f64>> {
+    let (_, ext) = need_geometry(frame)?;
+    let origin = ext * Point3::origin();
+    let dir = ext * frame.intrinsics.unproject(px, 1.0) - origin;
+    if dir.z.abs() < 1e-9 {
+        return Err(Error::perception("the camera ray is parallel to the table"));
+    }
+    let t = (z - origin.z) / dir.z;
+    if t <= 0.0 {
+        return Err(Error::perception(
+            "the place point lies above the camera's horizon",
+        ));
+    }
+    Ok(origin + dir * t)
+}
+
+/// Yaw of a square top face from its points: the rotation whose bounding box is smallest.
+fn face_yaw(points: &[Point3<f64>]) -> f64 {
+    let (mut best, mut best_area) = (0.0, f64::INFINITY);
+    for k in 0..30 {
+        let a = (k as f64) * (std::f64::consts::FRAC_PI_2 / 30.0) - std::f64::consts::FRAC_PI_4;
+        let (c, s) = (a.cos(), a.sin());
+        let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in points {
+            let u = c * p.x + s * p.y;
+            let v = -s * p.x + c * p.y;
+            u0 = u0.min(u);
+            u1 = u1.max(u);
+            v0 = v0.min(v);
+            v1 = v1.max(v);
+        }
+        let area = (u1 - u0) * (v1 - v0);
+        if area < best_area {
+            best_area = area;
+            best = a;
+        }
+    }
+    best
+}
+
+/// Estimates pick and place targets from the mask on this frame.
+pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result<Targets> {
+    let pick_region = mask.pick();
+    let pts = region_points(frame, &pick_region)?;
+    if pts.len() < 4 {
+        return Err(Error::perception(format!(
+            "the pick region has {} pixels with depth; too few to locate the object",
+            pts.len()
+        )));
+    }
+    let top_z = percentile(pts.iter().map(|p| p.z).collect(), 0.9);
+    let height = (top_z - table_z).max(0.005);
+    let top: Vec<Point3<f64>> = pts
+        .iter()
+        .copied()
+        .filter(|p| p.z >= top_z - 0.004)
+        .collect();
+    let n = top.len() as f64;
+    let (cx, cy) = top
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
+    let pick = Point3::new(cx, cy, table_z + height / 2.0);
+    let yaw = face_yaw(&top);
+
+    // The footprint is the pick region translated in the image: carry the offset between the
+    // surface point under the pick centroid and the object centre over to the place centroid.
+    let surface_z = percentile(pts.iter().map(|p| p.z).collect(), 0.5);
+    let pick_px = mask
+        .centroid(MaskRole::Pick)
+        .ok_or_else(|| Error::perception("empty pick region"))?;
+    let place_px = mask
+        .centroid(MaskRole::Place)
+        .ok_or_else(|| Error::perception("the goal mask has no place region"))?;
+    let s_pick = ray_at_height(frame, pick_px, surface_z)?;
+    let offset = Vector3::new(pick.x - s_pick.x, pick.y - s_pick.y, 0.0);
+    let under = region_points(frame, &mask.place())?;
+    let base_z = if under.is_empty() {
+        table_z
+    } else {
+        percentile(under.iter().map(|p| p.z).collect(), 0.9).max(table_z)
+    };
+    let s_place = ray_at_height(frame, place_px, base_z + (surface_z - table_z))?;
+    let place = Point3::new(
+        s_place.x + offset.x,
+        s_place.y + offset.y,
+        base_z + height / 2.0,
+    );
+    Ok(Targets {
+        pick,
+        yaw,
+        place,
+        height,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yaw_of_a_rotated_square() {
+        let a: f64 = 0.3;
+        let mut pts = Vec::new();
+        for i in 0..20 {
+            for j in 0..20 {
+                let (u, v) = (i as f64 / 19.0 - 0.5, j as f64 / 19.0 - 0.5);
+                pts.push(Point3::new(
+                    u * a.cos() - v * a.sin(),
+                    u * a.sin() + v * a.cos(),
+                    0.0,
+                ));
+            }
+        }
+        assert!((face_yaw(&pts) - a).abs() < 0.06, "{}", face_yaw(&pts));
+    }
+}

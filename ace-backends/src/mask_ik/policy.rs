@@ -1,0 +1,150 @@
+//! The `VaPolicy` implementation.
+
+use std::time::Duration;
+
+use ace_core::{ActionChunk, BackendInfo, Error, PolicyInput, Result, VaPolicy};
+use async_trait::async_trait;
+use serde::Deserialize;
+
+use super::geometry::{self, Targets};
+use super::motion::{self, MotionConfig, Trajectory};
+use crate::kinematics::ARM_JOINTS;
+
+/// `[policy] kind = "mask-ik"` keys.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MaskIkConfig {
+    /// Actions per chunk.
+    pub chunk_len: usize,
+    /// Height of the table surface in the world frame, metres.
+    pub table_z: f64,
+    /// Re-plan the approach when the object's estimated centre moved more than this, metres.
+    pub replan_distance: f64,
+    /// Refuse grasps whose IK misses the target by more than this, metres.
+    pub max_ik_error: f64,
+    /// Timing and geometry of the primitive.
+    pub motion: MotionConfig,
+}
+
+impl Default for MaskIkConfig {
+    fn default() -> Self {
+        MaskIkConfig {
+            chunk_len: 16,
+            table_z: 0.0,
+            replan_distance: 0.01,
+            max_ik_error: 0.02,
+            motion: MotionConfig::default(),
+        }
+    }
+}
+
+/// The mask-conditioned geometric policy.
+#[derive(Debug)]
+pub struct MaskIkPolicy {
+    cfg: MaskIkConfig,
+    plan: Option<(Trajectory, Targets)>,
+    cursor: usize,
+}
+
+impl MaskIkPolicy {
+    /// A policy with its config.
+    pub fn new(cfg: MaskIkConfig) -> Self {
+        MaskIkPolicy {
+            cfg,
+            plan: None,
+            cursor: 0,
+        }
+    }
+
+    fn replan(&mut self, input: &PolicyInput<'_>, targets: Targets) -> Result<()> {
+        if input.joints.positions.len() != ARM_JOINTS {
+            return Err(Error::unsupported(format!(
+                "mask-ik drives the 5-joint SO-101; this arm has {} joints",
+                input.joints.positions.len()
+            )));
+        }
+        let mut q = [0.0; ARM_JOINTS];
+        q.copy_from_slice(&input.joints.positions);
+        let dt = input.arm.control_period.as_secs_f64().max(1e-3);
+        let traj = motion::plan(
+            &self.cfg.motion,
+            &q,
+            input.joints.gripper.unwrap_or(1.0),
+            targets.pick,
+            targets.yaw,
+            targets.place,
+            dt,
+        );
+        if traj.worst_ik_error > self.cfg.max_ik_error {
+            return Err(Error::new(
+                ace_core::ErrorKind::SafetyLimit,
+                format!(
+                    "the pick or place point is out of reach: IK misses by {:.0} mm (pick {:.3?}, place {:.3?})",
+                    traj.worst_ik_error * 1000.0,
+                    targets.pick.coords.as_slice(),
+                    targets.place.coords.as_slice()
+                ),
+            )
+            .with_operation("mask-ik"));
+        }
+        tracing::debug!(pick = ?targets.pick, place = ?targets.place, yaw = targets.yaw, ticks = traj.commands.len(), "mask-ik plan");
+        self.plan = Some((traj, targets));
+        self.cursor = 0;
+        Ok(())
+    }
+}
+
+#[async_trait]
+impl VaPolicy for MaskIkPolicy {
+    fn info(&self) -> BackendInfo {
+        BackendInfo::new(
+            "mask-ik",
+            "mask + depth → 3-D targets → inverse kinematics",
+            [],
+        )
+    }
+
+    async fn reset(&mut self) -> Result<()> {
+        self.plan = None;
+        self.cursor = 0;
+        Ok(())
+    }
+
+    async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk> {
+        match &self.plan {
+            None => {
+                let t = geometry::targets(input.frame, input.mask, self.cfg.table_z)?;
+                self.replan(input, t)?;
+            }
+            Some((traj, old)) => {
+                self.cursor += input.executed;
+                // Until the jaws close the object may still move (nudged, or a better track).
+                if self.cursor < traj.phase_start[2] {
+                    let old = *old;
+                    if let Ok(t) = geometry::targets(input.frame, input.mask, self.cfg.table_z)
+                        && (t.pick - old.pick).norm() > self.cfg.replan_distance
+                    {
+                        self.replan(
+                            input,
+                            Targets {
+                                place: old.place,
+                                ..t
+                            },
+                        )?;
+                    }
+                }
+            }
+        }
+        let (traj, _) = self
+            .plan
+            .as_ref()
+            .ok_or_else(|| Error::unexpected("no plan"))?;
+        let end = (self.cursor + self.cfg.chunk_len).min(traj.commands.len());
+        let actions = traj.commands[self.cursor.min(end)..end].to_vec();
+        Ok(ActionChunk {
+            done_hint: end >= traj.commands.len(),
+            actions,
+            dt: input.arm.control_period.max(Duration::from_millis(1)),
+        })
+    }
+}

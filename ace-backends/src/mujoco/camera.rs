@@ -1,0 +1,51 @@
+//! `Camera` over the MuJoCo world.
+
+use ace_core::{BackendInfo, Camera, Capability, Frame, Result};
+use async_trait::async_trait;
+
+use super::config::MujocoCameraConfig;
+use super::world::{CaptureRequest, WorldHandle};
+
+/// An offscreen camera of the simulated scene: RGB, depth and segmentation.
+#[derive(Debug)]
+pub struct MujocoCamera {
+    world: WorldHandle,
+    config: MujocoCameraConfig,
+}
+
+impl MujocoCamera {
+    /// A camera on `world`.
+    pub fn new(world: WorldHandle, config: MujocoCameraConfig) -> Self {
+        MujocoCamera { world, config }
+    }
+}
+
+#[async_trait]
+impl Camera for MujocoCamera {
+    fn info(&self) -> BackendInfo {
+        let mut caps = vec![];
+        if self.config.depth {
+            caps.push(Capability::Depth);
+        }
+        if self.config.segmentation {
+            caps.push(Capability::Segmentation);
+        }
+        BackendInfo::new(
+            "mujoco",
+            format!("MuJoCo camera `{}`", self.config.name),
+            caps,
+        )
+    }
+
+    async fn capture(&mut self) -> Result<Frame> {
+        self.world
+            .capture(CaptureRequest {
+                camera: self.config.name.clone(),
+                width: self.config.width,
+                height: self.config.height,
+                depth: self.config.depth,
+                segmentation: self.config.segmentation,
+            })
+            .await
+    }
+}

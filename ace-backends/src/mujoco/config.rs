@@ -1,0 +1,100 @@
+//! Typed configs of `[arm] kind = "mujoco"` and `[camera] kind = "mujoco"`.
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+
+use super::scene::LayoutConfig;
+
+/// `[arm] kind = "mujoco"`: the simulated SO-101 and its table.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MujocoArmConfig {
+    /// The base scene (arm include, table, zones, cameras), relative to the config file.
+    pub scene: PathBuf,
+    /// Which cubes an episode has and where they may start.
+    pub layout: LayoutConfig,
+    /// Time one command takes, milliseconds (physics advances this much per `send`).
+    pub control_period_ms: f64,
+    /// Largest joint change per command, radians (the simulated `max_relative_target`).
+    pub max_step_rad: f64,
+    /// Arm joint angles at start, radians (pan, lift, elbow, wrist flex, wrist roll).
+    pub rest_pose: [f64; 5],
+    /// Gripper joint angle commanded as fully open (1.0), radians; 0.0 is the closed end.
+    pub gripper_open_rad: f64,
+    /// Faults to inject, for testing recovery.
+    pub faults: FaultConfig,
+}
+
+impl Default for MujocoArmConfig {
+    fn default() -> Self {
+        MujocoArmConfig {
+            scene: PathBuf::from("../assets/scenes/number_cubes.xml"),
+            layout: LayoutConfig::default(),
+            control_period_ms: 20.0,
+            max_step_rad: 0.1,
+            rest_pose: [0.0, -1.6, 1.45, 0.9, 0.0],
+            gripper_open_rad: 0.9,
+            faults: FaultConfig::default(),
+        }
+    }
+}
+
+/// `[arm.faults]`: scripted trouble, so recovery can be tested.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct FaultConfig {
+    /// A held cube slips out after this many control ticks in the gripper.
+    pub slip_after_ticks: Option<u32>,
+    /// How many grasps slip (default 1 when `slip_after_ticks` is set).
+    #[serde(default = "one")]
+    pub slip_times: u32,
+    /// After the n-th release, "someone" nudges the cube just placed.
+    pub nudge_after_release: Option<u32>,
+    /// Control ticks between that release and the nudge.
+    #[serde(default = "twenty")]
+    pub nudge_delay_ticks: u32,
+    /// The nudge, metres along x and y.
+    #[serde(default = "nudge")]
+    pub nudge_m: [f64; 2],
+    /// Camera captures (1-based, counted over the whole run) that fail as dropped frames.
+    pub drop_frames: Vec<u64>,
+}
+
+fn one() -> u32 {
+    1
+}
+fn twenty() -> u32 {
+    20
+}
+fn nudge() -> [f64; 2] {
+    [0.0, 0.035]
+}
+
+/// `[camera] kind = "mujoco"`: an offscreen camera of the scene.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MujocoCameraConfig {
+    /// The scene camera's name.
+    pub name: String,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Render depth (metres along the optical axis).
+    pub depth: bool,
+    /// Render per-pixel segmentation (object ids).
+    pub segmentation: bool,
+}
+
+impl Default for MujocoCameraConfig {
+    fn default() -> Self {
+        MujocoCameraConfig {
+            name: "front".into(),
+            width: 320,
+            height: 240,
+            depth: true,
+            segmentation: true,
+        }
+    }
+}

@@ -1,0 +1,65 @@
+//! `[arm] kind = "mujoco"` and `[camera] kind = "mujoco"`: the project's SO-101 on a table of
+//! number and operator cubes, in MuJoCo 3.17 (the library from the PyPI wheel, see
+//! `tools/setup-mujoco.sh`), rendered offscreen with no display and no GPU.
+//!
+//! The arm's factory creates the world and shares it through the build context, so the camera
+//! and the simulator oracles see the same scene. The world loads on `connect` (or the first
+//! capture); a missing or malformed scene is an error naming the file with MuJoCo's message.
+
+mod arm;
+mod camera;
+pub mod config;
+mod font;
+mod render;
+pub mod scene;
+mod world;
+
+use std::sync::Arc;
+
+use ace_core::{BuildContext, Error, Registry, Result};
+
+pub use arm::MujocoArm;
+pub use camera::MujocoCamera;
+pub use config::{FaultConfig, MujocoArmConfig, MujocoCameraConfig};
+pub use world::WorldHandle;
+
+use crate::sim::{SIM_WORLD_KEY, SharedSim};
+
+const WORLD_KEY: &str = "mujoco-world";
+
+fn world(ctx: &BuildContext) -> Result<WorldHandle> {
+    ctx.get_shared::<WorldHandle>(WORLD_KEY)
+        .map(|w| (*w).clone())
+        .ok_or_else(|| {
+            Error::config(
+                "[camera] kind = \"mujoco\" needs [arm] kind = \"mujoco\": they share one world",
+            )
+        })
+}
+
+/// Registers the MuJoCo arm and camera.
+pub fn register(registry: &mut Registry) {
+    registry.arm("mujoco", |cfg: MujocoArmConfig, ctx| {
+        let path = ctx.resolve(&cfg.scene);
+        let handle = WorldHandle::new(cfg, path, ctx.seed());
+        let shared = handle.clone();
+        ctx.shared(WORLD_KEY, || Ok(shared))?;
+        let sim = handle.clone();
+        ctx.shared(SIM_WORLD_KEY, || Ok(SharedSim(Arc::new(sim))))?;
+        Ok(Box::new(MujocoArm::new(handle)))
+    });
+    registry.camera("mujoco", |cfg: MujocoCameraConfig, ctx| {
+        Ok(Box::new(MujocoCamera::new(world(ctx)?, cfg)))
+    });
+    registry.rule(|stack| {
+        let cam = stack.slot(ace_core::Slot::Camera);
+        let arm = stack.slot(ace_core::Slot::Arm);
+        if cam.kind == "mujoco" && arm.kind != "mujoco" {
+            return Err(Error::config(format!(
+                "{}: [camera] kind = \"mujoco\" needs [arm] kind = \"mujoco\" (found \"{}\"): they share one world",
+                stack.source, arm.kind
+            )));
+        }
+        Ok(())
+    });
+}

@@ -1,0 +1,336 @@
+//! Scene assembly: the base scene file (arm include, table, zones, cameras) plus the number and
+//! operator cubes of one episode, placed by a seeded layout generator, with generated textures.
+
+use std::path::{Path, PathBuf};
+
+use ace_core::{Error, Result};
+use serde::Deserialize;
+
+use crate::rng::SeededRng;
+
+/// Side of a cube, metres.
+pub const CUBE_SIZE: f64 = 0.025;
+
+/// One cube the catalogue can place.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CubeSpec {
+    /// Body and geom name, e.g. `cube_7`, `cube_plus`.
+    pub id: String,
+    /// What is printed on it: `7`, `+`, `-`, `×`, `=`.
+    pub symbol: String,
+    /// `digit` or `operator`.
+    pub kind: &'static str,
+    /// Face colour.
+    pub colour: [u8; 3],
+}
+
+/// Every cube the scene knows: digits 0–9 and + − × =.
+pub fn catalogue() -> Vec<CubeSpec> {
+    let digit_colours: [[u8; 3]; 10] = [
+        [240, 240, 232],
+        [242, 110, 110],
+        [120, 205, 120],
+        [120, 140, 242],
+        [242, 216, 80],
+        [228, 130, 228],
+        [110, 216, 216],
+        [255, 160, 70],
+        [190, 170, 140],
+        [170, 200, 90],
+    ];
+    let mut v: Vec<CubeSpec> = (0..10)
+        .map(|d| CubeSpec {
+            id: format!("cube_{d}"),
+            symbol: d.to_string(),
+            kind: "digit",
+            colour: digit_colours[d],
+        })
+        .collect();
+    for (id, symbol) in [
+        ("plus", "+"),
+        ("minus", "-"),
+        ("times", "×"),
+        ("equals", "="),
+    ] {
+        v.push(CubeSpec {
+            id: format!("cube_{id}"),
+            symbol: symbol.into(),
+            kind: "operator",
+            colour: [200, 200, 210],
+        });
+    }
+    v
+}
+
+/// `[arm] layout`: which cubes an episode has and where they may lie.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct LayoutConfig {
+    /// Symbols of the cubes to place (`"0"`…`"9"`, `"+"`, `"-"`, `"×"`, `"="`); empty = all
+    /// fourteen (which only fit with a smaller `min_spacing`). Default: 1–6, + and −.
+    pub cubes: Vec<String>,
+    /// Place only this many of them, chosen by the seed (0 = all listed).
+    pub count: usize,
+    /// Nearest and farthest cube centre from the shoulder axis, metres (reachable top-down).
+    pub radius: [f64; 2],
+    /// Largest azimuth from straight ahead, degrees.
+    pub max_azimuth_deg: f64,
+    /// Least distance between cube centres, metres.
+    pub min_spacing: f64,
+    /// Keep cubes out of the zones (assembly strip, left and right areas).
+    pub avoid_zones: bool,
+}
+
+impl Default for LayoutConfig {
+    fn default() -> Self {
+        LayoutConfig {
+            cubes: ["1", "2", "3", "4", "5", "6", "+", "-"]
+                .map(String::from)
+                .to_vec(),
+            count: 0,
+            radius: [0.12, 0.25],
+            max_azimuth_deg: 75.0,
+            min_spacing: 0.042,
+            avoid_zones: true,
+        }
+    }
+}
+
+/// A placed cube.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacedCube {
+    /// Which cube.
+    pub spec: CubeSpec,
+    /// Centre x, y on the table (z = half the size).
+    pub xy: [f64; 2],
+    /// Rotation about z, radians.
+    pub yaw: f64,
+}
+
+/// Zones cubes must not start in: (centre x, centre y, half x, half y) plus a margin.
+const KEEP_OUT: [(f64, f64, f64, f64); 3] = [
+    (0.22, 0.0, 0.025, 0.115),
+    (0.17, 0.17, 0.07, 0.06),
+    (0.17, -0.17, 0.07, 0.06),
+];
+
+const SHOULDER_X: f64 = 0.0388;
+
+/// Places the episode's cubes: no overlaps, all reachable, seeded.
+pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
+    let all = catalogue();
+    let mut chosen: Vec<CubeSpec> = if cfg.cubes.is_empty() {
+        all
+    } else {
+        let mut v = Vec::new();
+        for s in &cfg.cubes {
+            let spec = all
+                .iter()
+                .find(|c| &c.symbol == s || c.id == *s || c.id == format!("cube_{s}"));
+            match spec {
+                Some(c) => v.push(c.clone()),
+                None => {
+                    return Err(Error::config(format!(
+                        "[arm] layout.cubes: unknown cube `{s}`; known: {}",
+                        catalogue()
+                            .iter()
+                            .map(|c| c.symbol.clone())
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                    )));
+                }
+            }
+        }
+        v
+    };
+    let mut rng = SeededRng::new(seed);
+    if cfg.count > 0 && cfg.count < chosen.len() {
+        rng.shuffle(&mut chosen);
+        chosen.truncate(cfg.count);
+    }
+    let margin = CUBE_SIZE * 0.75;
+    let mut placed: Vec<PlacedCube> = Vec::new();
+    for spec in chosen {
+        let mut ok = None;
+        for _ in 0..5000 {
+            // Uniform in area over the annulus sector.
+            let r2 = rng.range(cfg.radius[0].powi(2), cfg.radius[1].powi(2));
+            let r = r2.sqrt();
+            let az = rng
+                .range(-cfg.max_azimuth_deg, cfg.max_azimuth_deg)
+                .to_radians();
+            let xy = [SHOULDER_X + r * az.cos(), r * az.sin()];
+            if cfg.avoid_zones
+                && KEEP_OUT.iter().any(|&(cx, cy, hx, hy)| {
+                    (xy[0] - cx).abs() < hx + margin && (xy[1] - cy).abs() < hy + margin
+                })
+            {
+                continue;
+            }
+            if placed.iter().any(|p| {
+                ((p.xy[0] - xy[0]).powi(2) + (p.xy[1] - xy[1]).powi(2)).sqrt() < cfg.min_spacing
+            }) {
+                continue;
+            }
+            ok = Some(xy);
+            break;
+        }
+        let xy = ok.ok_or_else(|| {
+            Error::config(format!(
+                "[arm] layout: no free spot for {} after 5000 tries; place fewer cubes or lower min_spacing",
+                spec.id
+            ))
+        })?;
+        // Yaw within ±30°: the gripper aligns its roll to the nearest face anyway.
+        let yaw = rng.range(-0.5, 0.5);
+        placed.push(PlacedCube { spec, xy, yaw });
+    }
+    Ok(placed)
+}
+
+/// Reads a scene file and inlines its `<include file=…/>` elements (one level, relative to it).
+fn read_with_includes(path: &Path) -> Result<String> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        Error::config(format!("cannot read scene file {}", path.display())).with_source(e)
+    })?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut out = String::with_capacity(text.len() * 2);
+    let mut rest = text.as_str();
+    while let Some(i) = rest.find("<include") {
+        out.push_str(&rest[..i]);
+        let end = rest[i..]
+            .find("/>")
+            .ok_or_else(|| Error::config(format!("{}: unterminated <include>", path.display())))?;
+        let tag = &rest[i..i + end + 2];
+        let file = tag
+            .split("file=\"")
+            .nth(1)
+            .and_then(|s| s.split('"').next())
+            .ok_or_else(|| Error::config(format!("{}: <include> without file=", path.display())))?;
+        let inc_path = dir.join(file);
+        let inc = std::fs::read_to_string(&inc_path).map_err(|e| {
+            Error::config(format!(
+                "{}: cannot read included file {}",
+                path.display(),
+                inc_path.display()
+            ))
+            .with_source(e)
+        })?;
+        out.push_str(&strip_root(&inc));
+        rest = &rest[i + end + 2..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// The children of an MJCF file's `<mujoco>` root (what MuJoCo's include inserts).
+fn strip_root(xml: &str) -> String {
+    let start = xml
+        .find("<mujoco")
+        .and_then(|i| xml[i..].find('>').map(|j| i + j + 1));
+    let end = xml.rfind("</mujoco>");
+    match (start, end) {
+        (Some(s), Some(e)) if s < e => xml[s..e].to_string(),
+        _ => xml.to_string(),
+    }
+}
+
+/// The assembled scene: MJCF text plus the directory holding its generated textures.
+#[derive(Debug)]
+pub struct AssembledScene {
+    /// The MJCF, ready for `MjModel::from_xml_string`.
+    pub xml: String,
+    /// The cubes in it.
+    pub cubes: Vec<PlacedCube>,
+    // Owns the generated textures for as long as the model may reload them.
+    _textures: tempfile::TempDir,
+}
+
+/// Builds the episode's MJCF from the base scene and a layout.
+pub fn assemble(scene: &Path, cubes: Vec<PlacedCube>) -> Result<AssembledScene> {
+    let mut xml = read_with_includes(scene)?;
+    let textures = tempfile::Builder::new()
+        .prefix("ace-cube-textures-")
+        .tempdir()
+        .map_err(|e| Error::backend("cannot create a texture directory").with_source(e))?;
+    let mut assets = String::new();
+    let mut bodies = String::new();
+    for c in &cubes {
+        let img = super::font::face(&c.spec.symbol, c.spec.colour, 64)
+            .ok_or_else(|| Error::unexpected(format!("no glyph for {}", c.spec.symbol)))?;
+        let file: PathBuf = textures.path().join(format!("{}.png", c.spec.id));
+        img.save(&file).map_err(|e| {
+            Error::backend(format!("cannot write {}", file.display())).with_source(e)
+        })?;
+        let f = file.display();
+        assets.push_str(&format!(
+            "    <texture name=\"tex_{id}\" type=\"cube\" fileright=\"{f}\" fileleft=\"{f}\" fileup=\"{f}\" filedown=\"{f}\" filefront=\"{f}\" fileback=\"{f}\"/>\n    <material name=\"mat_{id}\" texture=\"tex_{id}\" rgba=\"1 1 1 1\" specular=\"0.1\"/>\n",
+            id = c.spec.id
+        ));
+        let half = CUBE_SIZE / 2.0;
+        let (s, co) = ((c.yaw / 2.0).sin(), (c.yaw / 2.0).cos());
+        bodies.push_str(&format!(
+            "    <body name=\"{id}\" pos=\"{x:.5} {y:.5} {z:.5}\" quat=\"{co:.6} 0 0 {s:.6}\"><freejoint name=\"{id}_joint\"/><geom name=\"{id}\" type=\"box\" size=\"{half} {half} {half}\" mass=\"0.02\" condim=\"4\" friction=\"1.5 0.005 0.0001\" material=\"mat_{id}\"/></body>\n",
+            id = c.spec.id,
+            x = c.xy[0],
+            y = c.xy[1],
+            z = half,
+        ));
+    }
+    insert_before_last(&mut xml, "</asset>", &assets, scene)?;
+    insert_before_last(&mut xml, "</worldbody>", &bodies, scene)?;
+    Ok(AssembledScene {
+        xml,
+        cubes,
+        _textures: textures,
+    })
+}
+
+fn insert_before_last(xml: &mut String, tag: &str, what: &str, scene: &Path) -> Result<()> {
+    let i = xml.rfind(tag).ok_or_else(|| {
+        Error::config(format!(
+            "{}: the scene needs a {tag} element",
+            scene.display()
+        ))
+    })?;
+    xml.insert_str(i, what);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_is_seeded_spaced_and_reachable() {
+        let cfg = LayoutConfig::default();
+        let a = layout(&cfg, 3).unwrap();
+        let b = layout(&cfg, 3).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 8);
+        for (i, p) in a.iter().enumerate() {
+            let r = ((p.xy[0] - SHOULDER_X).powi(2) + p.xy[1].powi(2)).sqrt();
+            assert!((0.12..=0.25).contains(&r), "{} at r {r}", p.spec.id);
+            for q in &a[i + 1..] {
+                let d = ((p.xy[0] - q.xy[0]).powi(2) + (p.xy[1] - q.xy[1]).powi(2)).sqrt();
+                assert!(d >= cfg.min_spacing, "{} and {} {d}", p.spec.id, q.spec.id);
+            }
+        }
+        assert_ne!(layout(&cfg, 4).unwrap(), a);
+        let sub = LayoutConfig {
+            cubes: vec!["3".into(), "+".into(), "4".into()],
+            ..cfg.clone()
+        };
+        assert_eq!(layout(&sub, 1).unwrap().len(), 3);
+        let bad = LayoutConfig {
+            cubes: vec!["12".into()],
+            ..cfg
+        };
+        assert!(
+            layout(&bad, 1)
+                .unwrap_err()
+                .to_string()
+                .contains("unknown cube `12`")
+        );
+    }
+}
