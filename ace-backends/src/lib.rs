@@ -16,6 +16,8 @@ pub mod rng;
 #[cfg(feature = "rules")]
 pub mod rules;
 pub mod sim;
+#[cfg(feature = "sim-oracle")]
+pub mod sim_oracle;
 #[cfg(feature = "so101")]
 pub mod so101;
 
@@ -29,6 +31,8 @@ pub fn register_builtin(registry: &mut Registry) {
     mujoco::register(registry);
     #[cfg(feature = "mask-ik")]
     mask_ik::register(registry);
+    #[cfg(feature = "sim-oracle")]
+    sim_oracle::register(registry);
     let _ = registry;
 }
 

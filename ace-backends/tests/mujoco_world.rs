@@ -48,17 +48,156 @@ fn build_camera(r: &Registry, cfg: &SlotConfig, ctx: &BuildContext) -> Box<dyn C
 }
 
 #[tokio::test]
-async fn renders_a_frame() {
+async fn arm_passes_the_behavior_suite() {
     let mut s = sim(1, toml::Table::new(), toml::Table::new());
+    ace_core::testkit::behavior::arm(s.arm.as_mut()).await;
+}
+
+#[tokio::test]
+async fn camera_passes_the_behavior_suite_and_masks_sit_where_poses_project() {
+    let mut s = sim(2, toml::Table::new(), toml::Table::new());
     s.arm.connect().await.unwrap();
-    let f = s.camera.capture().await.unwrap();
-    f.rgb.save("/tmp/ace_mj_front.png").unwrap();
-    let seg = f.segmentation.as_ref().unwrap();
+    let frame = ace_core::testkit::behavior::camera(s.camera.as_mut()).await;
+    frame
+        .rgb
+        .save(std::env::temp_dir().join("ace_mujoco_front.png"))
+        .unwrap();
+    let seg = frame.segmentation.as_ref().unwrap();
+    let depth = frame.depth.as_ref().unwrap();
     let truth = s.world.truth().await.unwrap();
-    eprintln!("labels {:?}", seg.labels.len());
+    let ext = frame.extrinsics.unwrap();
+    let mut checked = 0;
     for o in &truth.objects {
-        eprintln!("{} at {:?}", o.id, o.position);
+        let id = *seg.labels.iter().find(|(_, n)| **n == o.id).unwrap().0;
+        let mask = seg.mask_of(id);
+        if mask.area() < 40 {
+            continue; // mostly hidden behind the arm
+        }
+        // The 8 corners of the cube, projected: their box against the segmentation's box.
+        let h = 0.0125;
+        let (c, sn) = (o.yaw.cos(), o.yaw.sin());
+        let mut xs = vec![];
+        let mut ys = vec![];
+        for (dx, dy, dz) in [
+            (-h, -h, -h),
+            (-h, -h, h),
+            (-h, h, -h),
+            (-h, h, h),
+            (h, -h, -h),
+            (h, -h, h),
+            (h, h, -h),
+            (h, h, h),
+        ] {
+            let p = [
+                o.position[0] + c * dx - sn * dy,
+                o.position[1] + sn * dx + c * dy,
+                o.position[2] + dz,
+            ];
+            let px = s.world.project(&frame, p).unwrap();
+            xs.push(px.x);
+            ys.push(px.y);
+        }
+        let f = |v: &Vec<f32>, m: fn(f32, f32) -> f32, init: f32| v.iter().copied().fold(init, m);
+        let projected = ace_core::BinaryMask::rect(
+            frame.size().0,
+            frame.size().1,
+            ace_core::BBox {
+                // Pixel i is covered when its centre (coordinate i) lies inside the projection.
+                x0: f(&xs, f32::min, f32::MAX).ceil() as u32,
+                y0: f(&ys, f32::min, f32::MAX).ceil() as u32,
+                x1: f(&xs, f32::max, f32::MIN).floor() as u32 + 1,
+                y1: f(&ys, f32::max, f32::MIN).floor() as u32 + 1,
+            },
+        );
+        let bbox = mask.bbox().unwrap();
+        let seg_box = ace_core::BinaryMask::rect(frame.size().0, frame.size().1, bbox);
+        let iou = seg_box.iou(&projected).unwrap();
+        assert!(
+            iou >= 0.9,
+            "{}: segmentation box vs projected box IoU {iou:.2}",
+            o.id
+        );
+        // Depth at the pixel of the top face's centre equals that point's camera distance.
+        let top = nalgebra::Point3::new(o.position[0], o.position[1], o.position[2] + h);
+        let cam = ext.inverse() * top;
+        let px = frame.intrinsics.project(&cam).unwrap();
+        if seg.at(px.x.round() as u32, px.y.round() as u32) != id {
+            continue; // something stands in front of the top face's centre
+        }
+        let d = depth.at(px.x.round() as u32, px.y.round() as u32).unwrap() as f64;
+        assert!(
+            (d - cam.z).abs() < 0.005,
+            "{}: depth {d:.4} vs camera distance {:.4}",
+            o.id,
+            cam.z
+        );
+        checked += 1;
     }
+    assert!(
+        checked >= 5,
+        "only {checked} cubes were visible enough to check"
+    );
+}
+
+#[tokio::test]
+async fn the_same_seed_gives_the_same_trajectory() {
+    async fn trace(seed: u64) -> Vec<f64> {
+        let mut s = sim(seed, toml::Table::new(), toml::Table::new());
+        s.arm.connect().await.unwrap();
+        let mut out = vec![];
+        for k in 0..60 {
+            let t = (k as f64) * 0.02;
+            let cmd = ace_core::JointCommand {
+                positions: vec![0.3 * t, -1.2 + t, 1.0, 1.0 - t, 0.2],
+                gripper: Some(0.5),
+            };
+            s.arm.send(&cmd).await.unwrap();
+            out.extend(s.arm.observe().await.unwrap().positions);
+        }
+        let truth = s.world.truth().await.unwrap();
+        out.extend(truth.objects.iter().flat_map(|o| o.position));
+        out
+    }
+    assert_eq!(trace(5).await, trace(5).await);
+    assert_ne!(trace(5).await, trace(6).await);
+}
+
+#[tokio::test]
+async fn bad_scene_and_camera_are_clear_errors() {
+    let mut t = toml::Table::new();
+    t.insert(
+        "scene".into(),
+        toml::Value::String("/nonexistent/scene.xml".into()),
+    );
+    let mut s = sim(1, t, toml::Table::new());
+    let e = s.arm.connect().await.unwrap_err().to_string();
+    assert!(e.contains("/nonexistent/scene.xml"), "{e}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.xml");
+    std::fs::write(
+        &bad,
+        "<mujoco><worldbody><geom type='box'/></worldbody><asset></asset></mujoco>",
+    )
+    .unwrap();
+    let mut t = toml::Table::new();
+    t.insert(
+        "scene".into(),
+        toml::Value::String(bad.display().to_string()),
+    );
+    let mut s = sim(1, t, toml::Table::new());
+    let e = s.arm.connect().await.unwrap_err().to_string();
+    assert!(e.contains("bad.xml") && e.contains("MuJoCo"), "{e}");
+
+    let mut c = toml::Table::new();
+    c.insert("name".into(), toml::Value::String("nope".into()));
+    let mut s = sim(1, toml::Table::new(), c);
+    s.arm.connect().await.unwrap();
+    let e = s.camera.capture().await.unwrap_err().to_string();
+    assert!(
+        e.contains("nope") && e.contains("front") && e.contains("top"),
+        "{e}"
+    );
 }
 
 /// Runs commands on the arm (lock-step).
@@ -105,4 +244,39 @@ async fn scripted_ik_grasp_and_lift_succeeds_across_seeded_layouts() {
         "grasp-and-lift succeeded on {ok}/20 layouts:\n{}",
         report.join("\n")
     );
+}
+
+#[cfg(feature = "mask-ik")]
+#[tokio::test]
+async fn mask_geometry_recovers_cube_centres() {
+    let layout: toml::Table =
+        toml::from_str("[layout]\ncubes = [\"1\", \"2\", \"3\", \"4\", \"+\", \"-\"]").unwrap();
+    let mut s = sim(1, layout, toml::Table::new());
+    s.arm.connect().await.unwrap();
+    let frame = s.camera.capture().await.unwrap();
+    let truth = s.world.truth().await.unwrap();
+    let seg = frame.segmentation.as_ref().unwrap();
+    let mut checked = 0;
+    for o in &truth.objects {
+        let id = *seg.labels.iter().find(|(_, n)| **n == o.id).unwrap().0;
+        let m = seg.mask_of(id);
+        if m.area() < 40 {
+            continue;
+        }
+        let c = m.centroid().unwrap();
+        let mask =
+            ace_core::GoalMask::compose(&m, ace_core::PixelPoint::new(c.x + 30.0, c.y)).unwrap();
+        let t = ace_backends::mask_ik::geometry::targets(&frame, &mask, 0.0).unwrap();
+        let err = ((t.pick.x - o.position[0]).powi(2)
+            + (t.pick.y - o.position[1]).powi(2)
+            + (t.pick.z - o.position[2]).powi(2))
+        .sqrt();
+        eprintln!(
+            "{} truth {:?} est {:?} err {err:.4} yaw {:.2}/{:.2}",
+            o.id, o.position, t.pick, t.yaw, o.yaw
+        );
+        assert!(err < 0.006, "{}: estimated centre off by {err:.4} m", o.id);
+        checked += 1;
+    }
+    assert!(checked >= 4);
 }

@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::mask::{BinaryMask, PixelPoint};
 
-/// Pinhole intrinsics of an image of `width`×`height` pixels.
+/// Pinhole intrinsics of an image of `width`×`height` pixels; pixel `(i, j)`'s centre is at
+/// coordinates `(i, j)` (the OpenCV convention).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
     /// Image width in pixels.
@@ -37,8 +38,10 @@ impl Intrinsics {
             height,
             fx: f,
             fy: f,
-            cx: width as f64 / 2.0,
-            cy: height as f64 / 2.0,
+            // Pixel centres sit at integer coordinates (OpenCV), so the optical axis passes
+            // through (w - 1) / 2, (h - 1) / 2.
+            cx: (width as f64 - 1.0) / 2.0,
+            cy: (height as f64 - 1.0) / 2.0,
         }
     }
 

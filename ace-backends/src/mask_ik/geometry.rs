@@ -19,6 +19,8 @@ pub struct Targets {
     pub place: Point3<f64>,
     /// Height of the object, metres.
     pub height: f64,
+    /// Pixels of the pick region that had depth (how much of the object was seen).
+    pub support: usize,
 }
 
 fn need_geometry(frame: &Frame) -> Result<(&ace_core::DepthMap, nalgebra::Isometry3<f64>)> {
@@ -152,6 +154,7 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
         yaw,
         place,
         height,
+        support: pts.len(),
     })
 }
 

@@ -118,19 +118,27 @@ impl VaPolicy for MaskIkPolicy {
             }
             Some((traj, old)) => {
                 self.cursor += input.executed;
-                // Until the jaws close the object may still move (nudged, or a better track).
-                if self.cursor < traj.phase_start[2] {
+                // During the approach the object may still move (nudged, or a better track).
+                // Once the gripper descends it hides the object and partial views bias the
+                // estimate, so only well-seen re-estimates count, and a failed re-plan keeps
+                // the plan in hand.
+                if self.cursor < traj.phase_start[1] {
                     let old = *old;
                     if let Ok(t) = geometry::targets(input.frame, input.mask, self.cfg.table_z)
+                        && t.support * 10 >= old.support * 8
                         && (t.pick - old.pick).norm() > self.cfg.replan_distance
                     {
-                        self.replan(
-                            input,
-                            Targets {
-                                place: old.place,
-                                ..t
-                            },
-                        )?;
+                        let keep = self.plan.take();
+                        let cursor = self.cursor;
+                        let moved = Targets {
+                            place: old.place,
+                            ..t
+                        };
+                        if let Err(e) = self.replan(input, moved) {
+                            tracing::warn!("mask-ik: keeping the current plan: {e}");
+                            self.plan = keep;
+                            self.cursor = cursor;
+                        }
                     }
                 }
             }

@@ -1,0 +1,165 @@
+//! `[approval] kind = "oracle"`: a simulated human who checks each mask against the ground
+//! truth before anything moves, and says what is wrong the way a person would — by clicking the
+//! right object or place (correct) or with a sentence (reject).
+
+use std::sync::Arc;
+
+use ace_core::{
+    Approver, BackendInfo, Capability, Correction, GroundQuery, MaskRole, PlaceSpec, Proposal,
+    Result, Verdict,
+};
+use async_trait::async_trait;
+use serde::Deserialize;
+
+use super::grounder::{matching_objects, object_mask, zone_mask};
+use super::names::canonical_zone;
+use crate::sim::SimWorld;
+
+/// How the simulated human answers a wrong mask.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OracleMode {
+    /// Click the right object / place (a correction, re-grounded and shown again).
+    #[default]
+    Correct,
+    /// Reject with a sentence (the planner revises the step).
+    Reject,
+}
+
+/// `[approval] kind = "oracle"` keys.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct OracleApproverConfig {
+    /// Correct by clicking, or reject with a sentence.
+    pub mode: OracleMode,
+    /// Least IoU of the pick region with the intended object's visible region.
+    pub pick_iou: f32,
+    /// Least fraction of the place region inside the intended zone.
+    pub place_inside: f32,
+}
+
+impl Default for OracleApproverConfig {
+    fn default() -> Self {
+        OracleApproverConfig {
+            mode: OracleMode::Correct,
+            pick_iou: 0.5,
+            place_inside: 0.6,
+        }
+    }
+}
+
+/// The simulated human.
+pub struct OracleApprover {
+    world: Arc<dyn SimWorld>,
+    cfg: OracleApproverConfig,
+}
+
+impl std::fmt::Debug for OracleApprover {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OracleApprover")
+            .field("cfg", &self.cfg)
+            .finish()
+    }
+}
+
+impl OracleApprover {
+    /// A simulated human over a simulated world.
+    pub fn new(world: Arc<dyn SimWorld>, cfg: OracleApproverConfig) -> Self {
+        OracleApprover { world, cfg }
+    }
+}
+
+#[async_trait]
+impl Approver for OracleApprover {
+    fn info(&self) -> BackendInfo {
+        BackendInfo::new(
+            "oracle",
+            "a simulated human checking masks against ground truth",
+            [Capability::GroundTruth],
+        )
+    }
+
+    async fn review(&self, p: &Proposal) -> Result<Verdict> {
+        let truth = self.world.truth().await?;
+        let frame = &p.frame;
+        let q = GroundQuery {
+            text: p.step.pick.text.clone(),
+            object_id: p.step.pick.object_id.clone(),
+            ..Default::default()
+        };
+        let intended = matching_objects(&truth, &q);
+        let pick = p.mask.pick();
+        // Pick: the region must cover the object the step means.
+        if let Some(id) = intended.first() {
+            let Some(true_mask) = object_mask(frame, id).filter(|m| !m.is_empty()) else {
+                return Ok(self.reject(format!("I cannot see the {} in this view", label(id))));
+            };
+            let iou = pick.iou(&true_mask)?;
+            if iou < self.cfg.pick_iou {
+                let covered = truth
+                    .objects
+                    .iter()
+                    .filter_map(|o| object_mask(frame, &o.id).map(|m| (o, m)))
+                    .max_by_key(|(_, m)| m.intersection_area(&pick).unwrap_or(0))
+                    .filter(|(_, m)| m.intersection_area(&pick).unwrap_or(0) > 0)
+                    .map(|(o, _)| label(&o.id));
+                let why = match covered {
+                    Some(other) => format!("that mask is on the {other}, not the {}", label(id)),
+                    None => format!("that mask misses the {}", label(id)),
+                };
+                return Ok(match self.cfg.mode {
+                    OracleMode::Correct => match true_mask.centroid() {
+                        Some(c) => Verdict::Correct(Correction::Points {
+                            pick: Some(c),
+                            place: None,
+                        }),
+                        None => self.reject(why),
+                    },
+                    OracleMode::Reject => self.reject(why),
+                });
+            }
+        }
+        // Place: for a zone, the footprint must lie in it.
+        if let PlaceSpec::Zone { name } = &p.step.place
+            && let Some(z) = truth
+                .zones
+                .iter()
+                .find(|z| canonical_zone(&z.name) == canonical_zone(name))
+            && let Some(zm) = zone_mask(self.world.as_ref(), frame, z)
+        {
+            let place = p.mask.place();
+            let inside = place.intersection_area(&zm)? as f32 / place.area().max(1) as f32;
+            if inside < self.cfg.place_inside {
+                let why = format!("the place target is not in {}", z.name.replace('_', " "));
+                return Ok(match self.cfg.mode {
+                    OracleMode::Correct => match zm.centroid() {
+                        Some(c) => Verdict::Correct(Correction::Points {
+                            pick: None,
+                            place: Some(c),
+                        }),
+                        None => self.reject(why),
+                    },
+                    OracleMode::Reject => self.reject(why),
+                });
+            }
+        }
+        let _ = p.mask.area(MaskRole::Pick);
+        Ok(Verdict::Approve)
+    }
+}
+
+impl OracleApprover {
+    fn reject(&self, feedback: String) -> Verdict {
+        Verdict::Reject { feedback }
+    }
+}
+
+fn label(id: &str) -> String {
+    match id.trim_start_matches("cube_") {
+        "plus" => "+".into(),
+        "minus" => "−".into(),
+        "times" => "×".into(),
+        "equals" => "=".into(),
+        s => s.to_string(),
+    }
+}

@@ -1,0 +1,73 @@
+//! How people name cubes and zones: digits as words, operator words, zone aliases.
+
+/// The symbol a word stands for, if it names one (`"seven"` → `7`, `"plus"` → `+`).
+pub fn symbol_of(word: &str) -> Option<&'static str> {
+    Some(
+        match word.trim_matches(|c: char| !c.is_alphanumeric() && !"+-×*=x−".contains(c)) {
+            "0" | "zero" => "0",
+            "1" | "one" => "1",
+            "2" | "two" => "2",
+            "3" | "three" => "3",
+            "4" | "four" => "4",
+            "5" | "five" => "5",
+            "6" | "six" => "6",
+            "7" | "seven" => "7",
+            "8" | "eight" => "8",
+            "9" | "nine" => "9",
+            "+" | "plus" | "add" | "addition" => "+",
+            "-" | "−" | "minus" | "subtract" | "subtraction" => "-",
+            "×" | "*" | "x" | "times" | "multiply" | "multiplication" => "×",
+            "=" | "equals" | "equal" | "equality" => "=",
+            _ => return None,
+        },
+    )
+}
+
+/// Every symbol a query mentions, in order.
+pub fn symbols_in(text: &str) -> Vec<&'static str> {
+    let lower = text.to_lowercase();
+    let mut out = Vec::new();
+    for w in lower.split(|c: char| c.is_whitespace() || c == ',' || c == '"' || c == '\'') {
+        if let Some(s) = symbol_of(w) {
+            out.push(s);
+        }
+    }
+    out
+}
+
+/// A zone name in canonical form: lower case, words joined by `_`, aliases resolved
+/// (`"Slot 1"` → `slot_1`, `"the left side"` → `left_area`).
+pub fn canonical_zone(text: &str) -> String {
+    let t = crate::sim::normalise_zone(text);
+    let t = t.trim_start_matches("the_");
+    match t {
+        "left" | "left_side" | "left_zone" | "left_region" => "left_area".into(),
+        "right" | "right_side" | "right_zone" | "right_region" => "right_area".into(),
+        "strip" | "assembly" | "assembly_area" => "assembly_strip".into(),
+        _ => {
+            // "slot1" → "slot_1"
+            if let Some(n) = t.strip_prefix("slot")
+                && let Some(d) = n.trim_start_matches('_').parse::<u32>().ok()
+            {
+                return format!("slot_{d}");
+            }
+            t.to_string()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names() {
+        assert_eq!(symbols_in("the cube with the digit seven"), ["7"]);
+        assert_eq!(symbols_in("the '+' cube"), ["+"]);
+        assert_eq!(symbols_in("minus sign"), ["-"]);
+        assert_eq!(canonical_zone("Slot 3"), "slot_3");
+        assert_eq!(canonical_zone("slot_3"), "slot_3");
+        assert_eq!(canonical_zone("the left area"), "left_area");
+        assert_eq!(canonical_zone("left"), "left_area");
+    }
+}
