@@ -6,6 +6,8 @@
 //! MJCF uses; the tool point is the `grasp_center` between the jaw pads. Used by the `mask-ik`
 //! policy (which must not peek into the simulator) and by the real arm's workspace check.
 
+use std::f64::consts::FRAC_1_SQRT_2;
+
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector5};
 
 /// Number of arm joints (the gripper is separate).
@@ -30,11 +32,11 @@ const LINKS: [Link; ARM_JOINTS] = [
     },
     Link {
         pos: [-0.11257, -0.028, 0.0],
-        quat: [0.707107, 0.0, 0.0, 0.707107],
+        quat: [FRAC_1_SQRT_2, 0.0, 0.0, FRAC_1_SQRT_2],
     },
     Link {
         pos: [-0.1349, 0.0052, 0.0],
-        quat: [0.707107, 0.0, 0.0, -0.707107],
+        quat: [FRAC_1_SQRT_2, 0.0, 0.0, -FRAC_1_SQRT_2],
     },
     Link {
         pos: [0.0, -0.0611, 0.0181],

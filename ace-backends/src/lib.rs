@@ -7,6 +7,7 @@
 
 use ace_core::Registry;
 
+pub mod approvers;
 pub mod kinematics;
 #[cfg(feature = "mask-ik")]
 pub mod mask_ik;
@@ -23,6 +24,7 @@ pub mod so101;
 
 /// Registers every backend enabled in this build.
 pub fn register_builtin(registry: &mut Registry) {
+    approvers::register(registry);
     #[cfg(feature = "rules")]
     rules::register(registry);
     #[cfg(feature = "so101")]

@@ -29,6 +29,19 @@ enum Command {
     },
     /// List the backend kinds this build knows, per slot.
     Kinds,
+    /// Capture one frame from the configured camera and write it as PNG files (RGB, depth and
+    /// a coloured segmentation where the camera has them), so a person can look.
+    Render {
+        /// The stack file.
+        #[arg(short, long)]
+        config: PathBuf,
+        /// Directory for rgb.png, depth.png and segmentation.png.
+        #[arg(short, long, default_value = "render")]
+        out: PathBuf,
+        /// Seed (the simulator's layout).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 /// `ace run` arguments.
@@ -86,5 +99,10 @@ pub(crate) async fn dispatch(cli: Cli, registry: Registry) -> anyhow::Result<Exi
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => crate::run::run(args, registry).await,
+        Command::Render { config, out, seed } => {
+            let cfg = load_config(&config, &registry)?;
+            crate::render::render(&cfg, &registry, &out, seed).await?;
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }

@@ -13,6 +13,7 @@
 
 mod cli;
 mod print;
+mod render;
 mod run;
 
 use std::process::ExitCode;

@@ -583,8 +583,11 @@ impl World {
         let size = self.model.geom_size();
         let gpos = self.data.geom_xpos();
         for g in 0..self.model.ffi().ngeom as usize {
-            if body_of[g] == 0 && group[g] == 1 {
-                if let Some(name) = self.model.id_to_name(MjtObjBase::mjOBJ_GEOM, g) {
+            if body_of[g] == 0
+                && group[g] == 1
+                && let Some(name) = self.model.id_to_name(MjtObjBase::mjOBJ_GEOM, g)
+            {
+                {
                     zones.push(TruthZone {
                         name: name.to_string(),
                         centre: [gpos[g][0], gpos[g][1], 0.0],

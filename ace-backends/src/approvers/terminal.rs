@@ -1,0 +1,190 @@
+//! The terminal reviewer: prints the step, writes the overlay PNG and reads one answer.
+
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+
+use ace_core::{Approver, BackendInfo, Correction, Error, PixelPoint, Proposal, Result, Verdict};
+use async_trait::async_trait;
+use serde::Deserialize;
+
+/// `[approval] kind = "terminal"` keys.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct TerminalConfig {
+    /// Where review overlays are written, relative to the config file.
+    pub overlay_dir: PathBuf,
+}
+
+impl Default for TerminalConfig {
+    fn default() -> Self {
+        TerminalConfig {
+            overlay_dir: std::env::temp_dir().join("ace-review"),
+        }
+    }
+}
+
+/// A person at the terminal.
+#[derive(Debug)]
+pub struct TerminalApprover {
+    cfg: TerminalConfig,
+}
+
+impl TerminalApprover {
+    /// A reviewer writing overlays to `cfg.overlay_dir`.
+    pub fn new(cfg: TerminalConfig) -> Self {
+        TerminalApprover { cfg }
+    }
+}
+
+const HELP: &str = "answer: a = approve | r <why> = reject | p <x> <y> = pick is at pixel | l <x> <y> = place at pixel | q <why> = abort";
+
+/// Parses one answer line; `Err` carries what to tell the person.
+pub fn parse_answer(line: &str) -> std::result::Result<Verdict, String> {
+    let line = line.trim();
+    let (head, rest) = line.split_once(char::is_whitespace).unwrap_or((line, ""));
+    let rest = rest.trim();
+    let point = |rest: &str| -> std::result::Result<PixelPoint, String> {
+        let v: Vec<f32> = rest
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|s| !s.is_empty())
+            .map(|s| {
+                s.parse::<f32>()
+                    .map_err(|_| format!("`{s}` is not a number"))
+            })
+            .collect::<std::result::Result<_, _>>()?;
+        match v.as_slice() {
+            [x, y] if *x >= 0.0 && *y >= 0.0 => Ok(PixelPoint::new(*x, *y)),
+            _ => Err("give two pixel coordinates: x y".into()),
+        }
+    };
+    match head.to_lowercase().as_str() {
+        "a" | "y" | "yes" | "approve" | "ok" => Ok(Verdict::Approve),
+        "r" | "n" | "no" | "reject" => {
+            if rest.is_empty() {
+                Err("say why after `r`, e.g. `r use the 5 instead`".into())
+            } else {
+                Ok(Verdict::Reject {
+                    feedback: rest.to_string(),
+                })
+            }
+        }
+        "p" | "pick" => Ok(Verdict::Correct(Correction::Points {
+            pick: Some(point(rest)?),
+            place: None,
+        })),
+        "l" | "place" => Ok(Verdict::Correct(Correction::Points {
+            pick: None,
+            place: Some(point(rest)?),
+        })),
+        "q" | "quit" | "abort" => Ok(Verdict::Abort {
+            reason: if rest.is_empty() {
+                "aborted at the terminal".into()
+            } else {
+                rest.to_string()
+            },
+        }),
+        "" => Err(HELP.into()),
+        other => Err(format!("`{other}` is not an answer; {HELP}")),
+    }
+}
+
+#[async_trait]
+impl Approver for TerminalApprover {
+    fn info(&self) -> BackendInfo {
+        BackendInfo::new(
+            "terminal",
+            "a person approves, corrects or rejects at the terminal",
+            [],
+        )
+    }
+
+    async fn review(&self, p: &Proposal) -> Result<Verdict> {
+        std::fs::create_dir_all(&self.cfg.overlay_dir).map_err(|e| {
+            Error::backend(format!("cannot create {}", self.cfg.overlay_dir.display()))
+                .with_source(e)
+        })?;
+        let path = self
+            .cfg
+            .overlay_dir
+            .join(format!("{}-a{}-r{}.png", p.step.id, p.attempt, p.round));
+        p.mask.overlay(&p.frame.rgb)?.save(&path).map_err(|e| {
+            Error::backend(format!("cannot write {}", path.display())).with_source(e)
+        })?;
+        let header = format!(
+            "\nreview {} (attempt {}, round {}): {}\n  {}\n  overlay (pick orange, place cyan): {}\n{HELP}\n> ",
+            p.step.id,
+            p.attempt,
+            p.round,
+            p.step.describe(),
+            if p.step.rationale.is_empty() {
+                String::new()
+            } else {
+                format!("why: {}", p.step.rationale)
+            },
+            path.display()
+        );
+        tokio::task::spawn_blocking(move || {
+            let stdin = std::io::stdin();
+            let mut out = std::io::stdout();
+            let _ = write!(out, "{header}");
+            let _ = out.flush();
+            loop {
+                let mut line = String::new();
+                match stdin.lock().read_line(&mut line) {
+                    Ok(0) => {
+                        return Ok(Verdict::Abort {
+                            reason: "the terminal closed (end of input)".into(),
+                        });
+                    }
+                    Ok(_) => match parse_answer(&line) {
+                        Ok(v) => return Ok(v),
+                        Err(msg) => {
+                            let _ = write!(out, "{msg}\n> ");
+                            let _ = out.flush();
+                        }
+                    },
+                    Err(e) => {
+                        return Err(Error::backend("reading the terminal failed").with_source(e));
+                    }
+                }
+            }
+        })
+        .await
+        .map_err(|e| Error::unexpected(format!("terminal reader: {e}")))?
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn answers() {
+        assert!(matches!(parse_answer("a"), Ok(Verdict::Approve)));
+        assert!(
+            matches!(parse_answer("r use the 5"), Ok(Verdict::Reject { feedback }) if feedback == "use the 5")
+        );
+        assert!(parse_answer("r").is_err());
+        assert!(matches!(
+            parse_answer("p 10 20"),
+            Ok(Verdict::Correct(Correction::Points {
+                pick: Some(_),
+                place: None
+            }))
+        ));
+        assert!(matches!(
+            parse_answer("l 10,20"),
+            Ok(Verdict::Correct(Correction::Points {
+                pick: None,
+                place: Some(_)
+            }))
+        ));
+        assert!(
+            parse_answer("p ten 20")
+                .unwrap_err()
+                .contains("not a number")
+        );
+        assert!(matches!(parse_answer("q"), Ok(Verdict::Abort { .. })));
+        assert!(parse_answer("maybe").unwrap_err().contains("not an answer"));
+    }
+}

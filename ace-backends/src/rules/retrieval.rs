@@ -1,0 +1,906 @@
+//! Constraint retrieval: "put the cubes smaller than 4 on the left and the others on the
+//! right". Parses the constraints per side, sends every numbered cube that satisfies one to its
+//! side, checks each move against its constraint, and revises after failures and feedback.
+
+use std::collections::BTreeSet;
+
+use ace_core::{Delta, Error, ObjectId, Plan, ReplanRequest, ReplanScope, Result, SubGoal};
+
+use super::config::RulesConfig;
+use super::parse::{self, Feedback, Side, Tok};
+use super::scene::{self, Cube, Ids};
+
+/// A numeric comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Cmp {
+    Lt,
+    Le,
+    Gt,
+    Ge,
+    Eq,
+    Ne,
+}
+
+/// A constraint on a cube's value.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum Pred {
+    Cmp(Cmp, i64),
+    Even,
+    Odd,
+    Prime,
+    Between(i64, i64),
+    Multiple(i64),
+    Not(Box<Pred>),
+    And(Vec<Pred>),
+    Or(Vec<Pred>),
+    All,
+}
+
+impl Pred {
+    pub(crate) fn eval(&self, v: i64) -> bool {
+        match self {
+            Pred::Cmp(c, n) => match c {
+                Cmp::Lt => v < *n,
+                Cmp::Le => v <= *n,
+                Cmp::Gt => v > *n,
+                Cmp::Ge => v >= *n,
+                Cmp::Eq => v == *n,
+                Cmp::Ne => v != *n,
+            },
+            Pred::Even => v % 2 == 0,
+            Pred::Odd => v % 2 != 0,
+            Pred::Prime => v >= 2 && (2..v).take_while(|d| d * d <= v).all(|d| v % d != 0),
+            Pred::Between(a, b) => (*a..=*b).contains(&v),
+            Pred::Multiple(n) => *n != 0 && v % n == 0,
+            Pred::Not(p) => !p.eval(v),
+            Pred::And(ps) => ps.iter().all(|p| p.eval(v)),
+            Pred::Or(ps) => ps.iter().any(|p| p.eval(v)),
+            Pred::All => true,
+        }
+    }
+
+    pub(crate) fn describe(&self) -> String {
+        match self {
+            Pred::Cmp(c, n) => match c {
+                Cmp::Lt => format!("smaller than {n}"),
+                Cmp::Le => format!("at most {n}"),
+                Cmp::Gt => format!("greater than {n}"),
+                Cmp::Ge => format!("at least {n}"),
+                Cmp::Eq => format!("equal to {n}"),
+                Cmp::Ne => format!("not equal to {n}"),
+            },
+            Pred::Even => "even".into(),
+            Pred::Odd => "odd".into(),
+            Pred::Prime => "prime".into(),
+            Pred::Between(a, b) => format!("between {a} and {b}"),
+            Pred::Multiple(n) => format!("a multiple of {n}"),
+            Pred::Not(p) => format!("not {}", p.describe()),
+            Pred::And(ps) => ps
+                .iter()
+                .map(Pred::describe)
+                .collect::<Vec<_>>()
+                .join(" and "),
+            Pred::Or(ps) => ps
+                .iter()
+                .map(Pred::describe)
+                .collect::<Vec<_>>()
+                .join(" or "),
+            Pred::All => "any value".into(),
+        }
+    }
+
+    /// Whether some value a cube could show satisfies it (0..=100 covers any table).
+    fn satisfiable(&self) -> bool {
+        (0..=100).any(|v| self.eval(v))
+    }
+}
+
+/// "Cubes satisfying `pred` go to `side`"; `pred == None` is "the rest".
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Rule {
+    pub side: Side,
+    pub pred: Option<Pred>,
+}
+
+impl Rule {
+    /// "All cubes" or "the rest": no constraint of its own.
+    pub(crate) fn is_blanket(&self) -> bool {
+        matches!(self.pred, None | Some(Pred::All))
+    }
+
+    fn describe(&self) -> String {
+        match &self.pred {
+            Some(p) => p.describe(),
+            None => "the rest".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Item {
+    Atom(Pred),
+    Side(Side),
+    Rest,
+    Split,
+    Or,
+}
+
+fn cmp_word(toks: &[Tok], i: usize) -> Option<(Cmp, usize)> {
+    let w = toks.get(i)?;
+    let next = toks.get(i + 1);
+    let next_is = |x: &str| next.is_some_and(|t| t.is_word(x));
+    Some(match w {
+        Tok::Sym('<') => (Cmp::Lt, 1),
+        Tok::Sym('>') => (Cmp::Gt, 1),
+        Tok::Sym('≤') => (Cmp::Le, 1),
+        Tok::Sym('≥') => (Cmp::Ge, 1),
+        Tok::Sym('=') => (Cmp::Eq, 1),
+        Tok::Sym('≠') => (Cmp::Ne, 1),
+        Tok::Word(w) => match w.as_str() {
+            "less" | "smaller" | "lower" | "fewer" | "below" | "under" | "beneath"
+            | "underneath" => (Cmp::Lt, 1),
+            "greater" | "larger" | "bigger" | "more" | "higher" | "above" | "over"
+            | "exceeding" | "exceed" | "exceeds" => (Cmp::Gt, 1),
+            "at" if next_is("most") => (Cmp::Le, 2),
+            "at" if next_is("least") => (Cmp::Ge, 2),
+            "up" if next_is("to") => (Cmp::Le, 2),
+            "maximum" | "max" => (Cmp::Le, 1),
+            "minimum" | "min" => (Cmp::Ge, 1),
+            "equal" | "equals" | "exactly" | "equalling" | "equaling" => (Cmp::Eq, 1),
+            "other" if next_is("than") => (Cmp::Ne, 2),
+            "except" | "excluding" => (Cmp::Ne, 1),
+            "apart" if next_is("from") => (Cmp::Ne, 2),
+            _ => return None,
+        },
+        _ => return None,
+    })
+}
+
+/// `lower` → "or less"; `upper` → "or more".
+fn bound_word(t: Option<&Tok>) -> Option<bool> {
+    let w = t?.word()?;
+    match w {
+        "less" | "smaller" | "lower" | "fewer" | "below" | "under" | "down" | "beneath" => {
+            Some(false)
+        }
+        "more" | "greater" | "larger" | "bigger" | "higher" | "above" | "over" | "up" => Some(true),
+        _ => None,
+    }
+}
+
+fn is_range_joiner(t: Option<&Tok>) -> bool {
+    t.is_some_and(|t| {
+        t.is_word("to") || t.is_word("through") || t.is_word("and") || *t == Tok::Sym('-')
+    })
+}
+
+fn items(toks: &[Tok]) -> Vec<Item> {
+    let mut out = Vec::new();
+    let mut pending: Vec<Cmp> = Vec::new();
+    let mut negate_at: Option<usize> = None;
+    let mut i = 0;
+    let push = |out: &mut Vec<Item>, negate_at: &mut Option<usize>, at: usize, p: Pred| {
+        let p = match negate_at.take() {
+            Some(k) if at - k <= 4 => Pred::Not(Box::new(p)),
+            _ => p,
+        };
+        out.push(Item::Atom(p));
+    };
+    while i < toks.len() {
+        let t = &toks[i];
+        let num = |k: usize| toks.get(k).and_then(Tok::num);
+        // Ranges: "between 2 and 5", "from 2 to 4", "in the range 2 to 4".
+        if t.is_word("between") || t.is_word("from") || t.is_word("range") {
+            let mut j = i + 1;
+            if toks.get(j).is_some_and(|t| t.is_word("of")) {
+                j += 1;
+            }
+            if let (Some(a), true, Some(b)) = (num(j), is_range_joiner(toks.get(j + 1)), num(j + 2))
+            {
+                push(
+                    &mut out,
+                    &mut negate_at,
+                    i,
+                    Pred::Between(a.min(b), a.max(b)),
+                );
+                pending.clear();
+                i = j + 3;
+                continue;
+            }
+        }
+        if let Tok::Num(n) = t {
+            let n = *n;
+            // "2 to 4", "2-4"
+            if pending.is_empty()
+                && toks
+                    .get(i + 1)
+                    .is_some_and(|t| t.is_word("to") || t.is_word("through") || *t == Tok::Sym('-'))
+                && let Some(b) = num(i + 2)
+            {
+                push(
+                    &mut out,
+                    &mut negate_at,
+                    i,
+                    Pred::Between(n.min(b), n.max(b)),
+                );
+                i += 3;
+                continue;
+            }
+            // "4 or less", "4 and above"
+            let joined = toks
+                .get(i + 1)
+                .is_some_and(|t| t.is_word("or") || t.is_word("and"));
+            let than_follows = toks.get(i + 3).is_some_and(|t| t.is_word("than"));
+            if joined
+                && pending.is_empty()
+                && !than_follows
+                && let Some(upper) = bound_word(toks.get(i + 2))
+            {
+                let c = if upper { Cmp::Ge } else { Cmp::Le };
+                pending.clear();
+                push(&mut out, &mut negate_at, i, Pred::Cmp(c, n));
+                i += 3;
+                continue;
+            }
+            let p = match pending.len() {
+                // A bare number means the cube showing it ("put the 4 on the left").
+                0 => Pred::Cmp(Cmp::Eq, n),
+                1 => Pred::Cmp(pending[0], n),
+                _ => Pred::Or(pending.iter().map(|c| Pred::Cmp(*c, n)).collect()),
+            };
+            pending.clear();
+            push(&mut out, &mut negate_at, i, p);
+            i += 1;
+            continue;
+        }
+        if let Some((c, len)) = cmp_word(toks, i) {
+            pending.push(c);
+            i += len;
+            continue;
+        }
+        match t {
+            Tok::Word(w) => match w.as_str() {
+                "even" | "evens" => push(&mut out, &mut negate_at, i, Pred::Even),
+                "odd" | "odds" => push(&mut out, &mut negate_at, i, Pred::Odd),
+                "prime" | "primes" => push(&mut out, &mut negate_at, i, Pred::Prime),
+                "multiple" | "multiples" | "divisible" => {
+                    let j = i + 1;
+                    let j = if toks
+                        .get(j)
+                        .is_some_and(|t| t.is_word("of") || t.is_word("by"))
+                    {
+                        j + 1
+                    } else {
+                        j
+                    };
+                    if let Some(n) = num(j) {
+                        push(&mut out, &mut negate_at, i, Pred::Multiple(n));
+                        i = j + 1;
+                        continue;
+                    }
+                }
+                "left" | "lefthand" => out.push(Item::Side(Side::Left)),
+                "right" | "righthand" => out.push(Item::Side(Side::Right)),
+                "rest" | "others" | "remaining" | "remainder" | "else" | "otherwise" | "other" => {
+                    out.push(Item::Rest)
+                }
+                "not" | "no" | "non" | "never" => negate_at = Some(i),
+                "or" if pending.is_empty() => out.push(Item::Or),
+                "and" | "then" | "while" | "whereas" | "but" | "also" | "plus"
+                    if pending.is_empty() =>
+                {
+                    negate_at = None;
+                    out.push(Item::Split);
+                }
+                _ => {}
+            },
+            _ if t.is_punct() => {
+                negate_at = None;
+                pending.clear();
+                out.push(Item::Split);
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    out
+}
+
+#[derive(Debug, Default)]
+struct Clause {
+    side: Option<Side>,
+    preds: Vec<(bool, Pred)>,
+    rest: bool,
+}
+
+impl Clause {
+    fn has_content(&self) -> bool {
+        self.rest || !self.preds.is_empty()
+    }
+
+    fn pred(&self) -> Option<Pred> {
+        let mut it = self.preds.iter();
+        let (_, first) = it.next()?;
+        Some(it.fold(first.clone(), |acc, (or, p)| {
+            if *or {
+                Pred::Or(vec![acc, p.clone()])
+            } else {
+                and(acc, p.clone())
+            }
+        }))
+    }
+}
+
+/// `a and b`; when nothing could satisfy both ("the 3 and the 5"), English means either.
+fn and(a: Pred, b: Pred) -> Pred {
+    match (a, b) {
+        (Pred::All, p) | (p, Pred::All) => p,
+        (a, b) => {
+            let both = Pred::And(vec![a.clone(), b.clone()]);
+            if both.satisfiable() {
+                both
+            } else {
+                Pred::Or(vec![a, b])
+            }
+        }
+    }
+}
+
+/// Parses the side rules of a retrieval instruction; `Ok(empty)` when it names no side.
+pub(crate) fn parse_rules(toks: &[Tok]) -> std::result::Result<Vec<Rule>, String> {
+    let mut clauses: Vec<Clause> = Vec::new();
+    let mut cur = Clause::default();
+    let mut or_next = false;
+    for item in items(toks) {
+        match item {
+            Item::Split => {
+                clauses.push(std::mem::take(&mut cur));
+                or_next = false;
+            }
+            Item::Or => or_next = true,
+            Item::Side(s) => {
+                if cur.side.is_some() && cur.has_content() {
+                    clauses.push(std::mem::take(&mut cur));
+                }
+                if cur.side.is_none() {
+                    cur.side = Some(s);
+                }
+            }
+            Item::Atom(p) => {
+                if cur.side.is_some() && cur.has_content() && !or_next {
+                    clauses.push(std::mem::take(&mut cur));
+                }
+                cur.preds.push((or_next, p));
+                or_next = false;
+            }
+            Item::Rest => {
+                if cur.side.is_some() && cur.has_content() {
+                    clauses.push(std::mem::take(&mut cur));
+                }
+                cur.rest = true;
+            }
+        }
+    }
+    clauses.push(cur);
+    // "on the right, the remaining ones": a bare side takes the side-less clause after it.
+    let mut k = 0;
+    while k + 1 < clauses.len() {
+        if clauses[k].side.is_some()
+            && !clauses[k].has_content()
+            && clauses[k + 1].side.is_none()
+            && clauses[k + 1].has_content()
+        {
+            let next = clauses.remove(k + 1);
+            clauses[k].preds = next.preds;
+            clauses[k].rest = next.rest;
+        }
+        k += 1;
+    }
+    // Side-less clauses qualify the next clause with a side ("smaller than 4, put them on
+    // the left"), or the last one when they trail ("on the left, if even").
+    let mut rules: Vec<Rule> = Vec::new();
+    let mut carry: Option<Pred> = None;
+    for c in clauses {
+        if c.side.is_none() && !c.has_content() {
+            continue;
+        }
+        let Some(side) = c.side else {
+            if let Some(p) = c.pred() {
+                carry = Some(match carry.take() {
+                    Some(q) => and(q, p),
+                    None => p,
+                });
+            }
+            continue;
+        };
+        let pred = if c.rest && c.preds.is_empty() {
+            None
+        } else {
+            let own = c.pred().unwrap_or(Pred::All);
+            Some(match carry.take() {
+                Some(q) => and(q, own),
+                None => own,
+            })
+        };
+        if pred.is_none() {
+            carry = None;
+        }
+        rules.push(Rule { side, pred });
+    }
+    if let Some(q) = carry {
+        match rules.last_mut() {
+            Some(Rule { pred: Some(p), .. }) => *p = and(p.clone(), q),
+            Some(Rule { pred: None, .. }) => {
+                return Err("a constraint follows \"the rest\"".into());
+            }
+            None => return Ok(Vec::new()),
+        }
+    }
+    let rests = rules.iter().filter(|r| r.pred.is_none()).count();
+    if rests > 1 {
+        return Err("\"the rest\" is sent to more than one side".into());
+    }
+    if rests == 1 && rules.len() == 1 {
+        return Err("it says where \"the rest\" go but not which cubes come first".into());
+    }
+    Ok(rules)
+}
+
+/// Whether the tokens name any constraint ("smaller than 4", "even"), side or not.
+pub(crate) fn mentions_constraint(toks: &[Tok]) -> bool {
+    items(toks).iter().any(|i| {
+        matches!(
+            i,
+            Item::Atom(
+                Pred::Cmp(Cmp::Lt | Cmp::Le | Cmp::Gt | Cmp::Ge, _)
+                    | Pred::Even
+                    | Pred::Odd
+                    | Pred::Between(..)
+                    | Pred::Not(_)
+            )
+        )
+    })
+}
+
+/// Which rule each numbered cube falls under, in step order (rule, then value, then id).
+fn assign<'c>(
+    rules: &[Rule],
+    cubes: &'c [Cube],
+) -> std::result::Result<Vec<(usize, &'c Cube)>, String> {
+    let mut out = Vec::new();
+    for c in cubes {
+        let Some(v) = c.part.num() else { continue };
+        let hits: Vec<usize> = rules
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.pred.as_ref().is_some_and(|p| p.eval(v)))
+            .map(|(i, _)| i)
+            .collect();
+        let sides: BTreeSet<Side> = hits.iter().map(|i| rules[*i].side).collect();
+        if sides.len() > 1 {
+            return Err(format!(
+                "{} satisfies both \"{}\" ({}) and \"{}\" ({}); the constraints overlap",
+                c.text(),
+                rules[hits[0]].describe(),
+                rules[hits[0]].side.name(),
+                rules[hits[1]].describe(),
+                rules[hits[1]].side.name(),
+            ));
+        }
+        if let Some(i) = hits.first() {
+            out.push((*i, c));
+        } else if let Some(rest) = rules.iter().position(|r| r.pred.is_none()) {
+            out.push((rest, c));
+        }
+    }
+    out.sort_by_key(|(rule, c)| (*rule, c.part.num(), c.id.clone()));
+    Ok(out)
+}
+
+/// The symbolic check: does `cube` belong on `side` under `rules`?
+fn satisfies(rules: &[Rule], side: Side, v: i64) -> bool {
+    let hit = rules
+        .iter()
+        .find(|r| r.pred.as_ref().is_some_and(|p| p.eval(v)));
+    match hit {
+        Some(r) => r.side == side,
+        None => rules.iter().any(|r| r.pred.is_none() && r.side == side),
+    }
+}
+
+fn why(rules: &[Rule], side: Side, v: i64) -> String {
+    match rules
+        .iter()
+        .find(|r| r.side == side && r.pred.as_ref().is_some_and(|p| p.eval(v)))
+    {
+        Some(r) => format!("{v} is {}", r.describe()),
+        None => format!("{v} is none of the others (the rest)"),
+    }
+}
+
+struct Zones {
+    left: String,
+    right: String,
+}
+
+impl Zones {
+    fn new(cfg: &RulesConfig, zones: &[String]) -> Result<Self> {
+        Ok(Zones {
+            left: side_zone(&cfg.left_zone, "left", zones)?,
+            right: side_zone(&cfg.right_zone, "right", zones)?,
+        })
+    }
+
+    fn of(&self, side: Side) -> &str {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
+        }
+    }
+
+    fn side_of(&self, zone: &str) -> Option<Side> {
+        if scene::same_zone(zone, &self.left) {
+            Some(Side::Left)
+        } else if scene::same_zone(zone, &self.right) {
+            Some(Side::Right)
+        } else {
+            None
+        }
+    }
+}
+
+/// The configured zone, or the one zone whose name has the side's word in it.
+fn side_zone(configured: &str, word: &str, zones: &[String]) -> Result<String> {
+    scene::resolve_zone(configured, zones).or_else(|e| {
+        let found: Vec<&String> = zones
+            .iter()
+            .filter(|z| scene::normalise(z).split(' ').any(|w| w == word))
+            .collect();
+        match found.as_slice() {
+            [z] => Ok((*z).clone()),
+            _ => Err(e),
+        }
+    })
+}
+
+fn step(
+    ids: &mut Ids,
+    id: Option<&str>,
+    rules: &[Rule],
+    cube: &Cube,
+    side: Side,
+    zones: &Zones,
+) -> SubGoal {
+    let v = cube.part.num().unwrap_or_default();
+    let id = match id {
+        Some(old) => ids.revise(old),
+        None => ids.fresh("r"),
+    };
+    let rationale = if satisfies(rules, side, v) {
+        format!("{}, so it goes {}", why(rules, side, v), side.name())
+    } else {
+        format!("moved {} as you asked", side.name())
+    };
+    scene::goal(id, cube, zones.of(side), rationale)
+}
+
+/// `W = P(u, c)` for a retrieval instruction.
+pub(crate) fn plan(
+    rules: &[Rule],
+    cfg: &RulesConfig,
+    cubes: &[Cube],
+    zones: &[String],
+) -> Result<Plan> {
+    let z = Zones::new(cfg, zones)?;
+    let fail = |why: String| Error::perception(why).with_operation("Planner::plan");
+    let hits =
+        assign(rules, cubes).map_err(|w| Error::unsupported(w).with_operation("Planner::plan"))?;
+    if hits.is_empty() {
+        let asked: Vec<String> = rules
+            .iter()
+            .filter_map(|r| match &r.pred {
+                Some(Pred::Cmp(Cmp::Eq, n)) => Some(format!("the {n} cube is not on the table")),
+                Some(p) => Some(format!("no cube on the table is {}", p.describe())),
+                None => None,
+            })
+            .collect();
+        return Err(fail(format!(
+            "{} (numbers on the table: {})",
+            asked.join("; "),
+            scene::numbers_on_table(cubes)
+        )));
+    }
+    let mut ids = Ids::default();
+    let mut steps = Vec::new();
+    let mut in_place = Vec::new();
+    for (rule, cube) in &hits {
+        let side = rules[*rule].side;
+        let v = cube.part.num().unwrap_or_default();
+        // The symbolic check before anything moves.
+        if !satisfies(rules, side, v) {
+            return Err(Error::unexpected(format!(
+                "{} would go {} but does not satisfy its constraint",
+                cube.text(),
+                side.name()
+            )));
+        }
+        if cube
+            .zone
+            .as_deref()
+            .is_some_and(|zn| scene::same_zone(zn, z.of(side)))
+        {
+            in_place.push(cube.text());
+            continue;
+        }
+        steps.push(step(&mut ids, None, rules, cube, side, &z));
+    }
+    if steps.is_empty() {
+        return Err(fail(format!(
+            "nothing to do: {} already in place",
+            in_place.join(", ")
+        )));
+    }
+    Ok(Plan {
+        message: Some(summary(rules, &hits, &z)),
+        steps,
+    })
+}
+
+fn summary(rules: &[Rule], hits: &[(usize, &Cube)], z: &Zones) -> String {
+    let mut parts = Vec::new();
+    for (i, r) in rules.iter().enumerate() {
+        let vals: Vec<String> = hits
+            .iter()
+            .filter(|(k, _)| *k == i)
+            .filter_map(|(_, c)| c.part.num().map(|n| n.to_string()))
+            .collect();
+        if !vals.is_empty() {
+            parts.push(format!(
+                "{} to {} ({})",
+                vals.join(", "),
+                z.of(r.side),
+                r.describe()
+            ));
+        }
+    }
+    format!("Moving {}.", parts.join("; "))
+}
+
+/// `W' = R(W, Δ)` for a retrieval task.
+pub(crate) fn replan(
+    rules: &[Rule],
+    cfg: &RulesConfig,
+    req: &ReplanRequest,
+    fb: &Feedback,
+) -> Result<Plan> {
+    let cubes = scene::cubes(&req.context.objects);
+    let z = Zones::new(cfg, &req.context.zones)?;
+    let ev = scene::evidence(req);
+    let mut ids = Ids::from_workflow(&req.workflow);
+    let done: BTreeSet<ObjectId> = req
+        .workflow
+        .done()
+        .filter_map(|g| g.pick.object_id.clone())
+        .collect();
+    let cube = |id: &ObjectId| cubes.iter().find(|c| &c.id == id);
+    let mut notes: Vec<String> = Vec::new();
+    // The after-check: every done move satisfies its constraint.
+    for g in req.workflow.done() {
+        if let (Some(c), Some(side)) = (
+            g.pick.object_id.as_ref().and_then(cube),
+            scene::goal_zone(g).and_then(|zn| z.side_of(zn)),
+        ) && let Some(v) = c.part.num()
+            && !satisfies(rules, side, v)
+        {
+            notes.push(format!(
+                "{} is {} but does not satisfy its constraint",
+                c.text(),
+                side.name()
+            ));
+        }
+    }
+    // The steps as they stand: (old id, cube, side); lost cubes are left out.
+    let mut plan: Vec<(Option<String>, Cube, Side)> = Vec::new();
+    let mut lost: Vec<String> = Vec::new();
+    for g in req.workflow.remaining() {
+        let Some(id) = &g.pick.object_id else {
+            continue;
+        };
+        let side = scene::goal_zone(g).and_then(|zn| z.side_of(zn));
+        match (cube(id), side) {
+            (Some(c), Some(side)) if !ev.lost.contains(id) => {
+                plan.push((Some(g.id.clone()), c.clone(), side))
+            }
+            _ if ev.lost.contains(id) => lost.push(
+                cube(id)
+                    .map(Cube::text)
+                    .unwrap_or_else(|| g.pick.text.clone()),
+            ),
+            _ => {}
+        }
+    }
+    if !lost.is_empty() {
+        notes.push(format!(
+            "{} cannot be found, so I skip it",
+            lost.join(" and ")
+        ));
+    }
+    // A new retrieval instruction during the run replaces the remaining steps.
+    let mut rules_now = rules.to_vec();
+    if let Delta::UserMessage { text } = &req.delta
+        && let Ok(parse::Family::Retrieval(new_rules)) = parse::family(text)
+        && !new_rules.iter().all(Rule::is_blanket)
+    {
+        let pool: Vec<Cube> = cubes
+            .iter()
+            .filter(|c| !done.contains(&c.id) && !ev.lost.contains(&c.id))
+            .cloned()
+            .collect();
+        let hits = assign(&new_rules, &pool)
+            .map_err(|w| Error::unsupported(w).with_operation("Planner::replan"))?;
+        plan = hits
+            .into_iter()
+            .map(|(r, c)| (None, c.clone(), new_rules[r].side))
+            .collect();
+        rules_now = new_rules;
+        notes.push("switched to the new constraints".into());
+    }
+    let active_id = req.workflow.active().and_then(|a| a.pick.object_id.clone());
+    let active_step = req.workflow.active().map(|a| a.id.clone());
+
+    // Lost cubes are dropped; cubes that keep failing go last so the others go first.
+    plan.retain(|(_, c, _)| !ev.lost.contains(&c.id));
+    plan.sort_by_key(|(_, c, _)| {
+        ev.failures.get(&c.id).copied().unwrap_or(0) >= cfg.substitute_after
+    });
+
+    // Feedback about the active cube.
+    let active_pos = plan.iter().position(|(old, c, _)| {
+        old.as_deref() == active_step.as_deref() || Some(&c.id) == active_id.as_ref()
+    });
+    if !fb.not_values.is_empty() {
+        let before = plan.len();
+        plan.retain(|(_, c, _)| c.part.num().is_none_or(|v| !fb.not_values.contains(&v)));
+        if plan.len() < before {
+            notes.push(format!(
+                "leaving {} where {} is",
+                fb.not_values
+                    .iter()
+                    .map(|v| format!("the {v}"))
+                    .collect::<Vec<_>>()
+                    .join(" and "),
+                if fb.not_values.len() > 1 {
+                    "they are"
+                } else {
+                    "it"
+                }
+            ));
+        }
+    }
+    let local = req.scope == ReplanScope::Local;
+    // Only words from a person revise the active cube; a failure keeps it.
+    let spoken = match &req.delta {
+        Delta::Feedback { .. } | Delta::UserMessage { .. } => true,
+        Delta::Outcome { report } => matches!(report.outcome, ace_core::Outcome::Rejected { .. }),
+        Delta::SceneChange { .. } => false,
+    };
+    if let Some(pos) = active_pos.filter(|p| *p < plan.len())
+        && (spoken || local)
+    {
+        let (old, current, side) = plan[pos].clone();
+        let mut chosen = current.clone();
+        let mut side_now = fb.side.unwrap_or(side);
+        let taken: BTreeSet<&ObjectId> = plan
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != pos)
+            .map(|(_, (_, c, _))| &c.id)
+            .collect();
+        let free =
+            |c: &&Cube| !done.contains(&c.id) && !ev.lost.contains(&c.id) && c.id != current.id;
+        if let Some(v) = fb.values.first() {
+            match cubes
+                .iter()
+                .filter(free)
+                .filter(|c| c.part.num() == Some(*v))
+                .min_by_key(|c| (taken.contains(&c.id), c.id.clone()))
+            {
+                Some(c) => chosen = c.clone(),
+                None => notes.push(format!("the {v} cube is not on the table")),
+            }
+        } else if fb.other || fb.is_empty() || fb.skip {
+            let twin = cubes
+                .iter()
+                .filter(free)
+                .filter(|c| c.part == current.part && !taken.contains(&c.id))
+                .min_by_key(|c| c.id.clone());
+            match (twin, fb.skip && !local) {
+                (_, true) => {
+                    notes.push(format!("leaving {} where it is", current.text()));
+                    plan.remove(pos);
+                    return finish(plan, &rules_now, &z, &mut ids, notes, local);
+                }
+                (Some(t), false) => chosen = t.clone(),
+                (None, false) if local => notes.push(format!(
+                    "{} is the only {} cube, so I am showing it again",
+                    current.text(),
+                    current.label
+                )),
+                (None, false) => {
+                    notes.push(format!("leaving {} where it is", current.text()));
+                    plan.remove(pos);
+                    return finish(plan, &rules_now, &z, &mut ids, notes, local);
+                }
+            }
+        }
+        if fb.side.is_none() && chosen.id != current.id {
+            // The substitute goes where its own constraint says, if one does.
+            if let Some(v) = chosen.part.num()
+                && let Ok(hits) = assign(&rules_now, std::slice::from_ref(&chosen))
+                && let Some((r, _)) = hits.first()
+            {
+                let _ = v;
+                side_now = rules_now[*r].side;
+            }
+        }
+        // A substitute that had its own later step loses it: it moves now.
+        plan.retain(|(_, c, _)| c.id != chosen.id || c.id == current.id);
+        let pos = plan
+            .iter()
+            .position(|(_, c, _)| c.id == current.id)
+            .unwrap_or(0);
+        if pos < plan.len() {
+            plan[pos] = (old, chosen, side_now);
+        }
+        if local {
+            plan.truncate(pos + 1);
+            plan.drain(..pos);
+        }
+    } else if local && active_pos.is_none() {
+        return Err(Error::unexpected("a local revision with no active step")
+            .with_operation("Planner::replan"));
+    }
+    finish(plan, &rules_now, &z, &mut ids, notes, local)
+}
+
+fn finish(
+    plan: Vec<(Option<String>, Cube, Side)>,
+    rules: &[Rule],
+    z: &Zones,
+    ids: &mut Ids,
+    mut notes: Vec<String>,
+    local: bool,
+) -> Result<Plan> {
+    let mut steps = Vec::new();
+    for (old, c, side) in &plan {
+        let v = c.part.num().unwrap_or_default();
+        if !satisfies(rules, *side, v) {
+            notes.push(format!(
+                "{} goes {} as you asked, although {v} is not {}",
+                c.text(),
+                side.name(),
+                rules
+                    .iter()
+                    .filter(|r| r.side == *side)
+                    .map(Rule::describe)
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            ));
+        }
+        steps.push(step(ids, old.as_deref(), rules, c, *side, z));
+    }
+    let mut message = if steps.is_empty() {
+        "Every cube is where its constraint says.".to_string()
+    } else if local {
+        format!("Revised this step: {}.", steps[0].describe())
+    } else {
+        format!("{} step(s) left.", steps.len())
+    };
+    for n in notes {
+        message.push_str(&format!(" Note: {n}."));
+    }
+    Ok(Plan {
+        steps,
+        message: Some(message),
+    })
+}
