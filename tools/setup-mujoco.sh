@@ -26,7 +26,6 @@ log() { echo "setup-mujoco: $*" >&2; }
 mkdir -p "$CACHE_DIR"
 
 if [[ ! -s "$CACHE_DIR/$LIB_FILE" ]]; then
-    command -v unzip >/dev/null 2>&1 || die "'unzip' not found (apt-get install unzip)"
     "$PYTHON" -m pip --version >/dev/null 2>&1 || die "'$PYTHON -m pip' is not available"
     WHEEL_DIR="$CACHE_DIR/wheel"
     mkdir -p "$WHEEL_DIR"
@@ -45,15 +44,23 @@ if [[ ! -s "$CACHE_DIR/$LIB_FILE" ]]; then
         wheels=("$WHEEL_DIR"/mujoco-"$MJ_VERSION"-*.whl)
         (( ${#wheels[@]} > 0 )) || die "pip succeeded but no mujoco-$MJ_VERSION-*.whl in $WHEEL_DIR"
     fi
-    tmp_dir="$(mktemp -d "$CACHE_DIR/.unzip.XXXXXX")"
-    if ! unzip -q -o -j "${wheels[0]}" "mujoco/$LIB_FILE" -d "$tmp_dir"; then
-        rm -rf "$tmp_dir"
-        die "could not extract mujoco/$LIB_FILE from ${wheels[0]}"
-    fi
-    mv -f "$tmp_dir/$LIB_FILE" "$CACHE_DIR/$LIB_FILE"   # atomic within one filesystem
-    rmdir "$tmp_dir"
-    # licences travel with the binary
-    unzip -q -o -j "${wheels[0]}" "mujoco-$MJ_VERSION.dist-info/licenses/*" -d "$CACHE_DIR/licenses" 2>/dev/null || true
+    # A wheel is a zip; Python's zipfile avoids needing the unzip tool on a fresh machine.
+    "$PYTHON" - "${wheels[0]}" "$CACHE_DIR" "$LIB_FILE" "$MJ_VERSION" <<'PY' || die "could not extract mujoco/$LIB_FILE from ${wheels[0]}"
+import os, sys, zipfile
+wheel, cache, lib, version = sys.argv[1:]
+with zipfile.ZipFile(wheel) as z:
+    tmp = os.path.join(cache, lib + ".partial")
+    with z.open("mujoco/" + lib) as src, open(tmp, "wb") as dst:
+        dst.write(src.read())
+    os.replace(tmp, os.path.join(cache, lib))  # atomic: a half-written library is never seen
+    # The licences travel with the binary.
+    lic = os.path.join(cache, "licenses")
+    os.makedirs(lic, exist_ok=True)
+    for name in z.namelist():
+        if name.startswith(f"mujoco-{version}.dist-info/licenses/") and not name.endswith("/"):
+            with z.open(name) as src, open(os.path.join(lic, os.path.basename(name)), "wb") as dst:
+                dst.write(src.read())
+PY
     log "extracted $LIB_FILE into $CACHE_DIR"
 fi
 
