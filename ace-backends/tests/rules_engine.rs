@@ -1,4 +1,5 @@
 //! The rules planner driving the real engine over the testkit's fake number-cubes world.
+#![cfg(feature = "rules")]
 
 use ace_backends::rules::{RulesConfig, RulesPlanner};
 use ace_core::testkit::{FakeWorld, RecordingArm, ScriptedApprover, TransferFault, fake_stack};

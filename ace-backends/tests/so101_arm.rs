@@ -1,5 +1,6 @@
 //! The SO-101 arm against the bus simulator: the happy path, the behavior suite, the watchdog
 //! and the registry.
+#![cfg(feature = "so101")]
 
 mod so101_sim;
 

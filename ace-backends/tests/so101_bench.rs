@@ -9,6 +9,7 @@
 //! ```
 //!
 //! Without `SCSERVO_PYTHON` only the Rust side runs.
+#![cfg(feature = "so101")]
 
 mod so101_sim;
 

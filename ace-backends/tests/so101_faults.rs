@@ -1,6 +1,7 @@
 //! Injected bus faults: each gives an error within the deadline (never a hang) and leaves
 //! torque off; transient ones are absorbed by retries and resync; servo status bits become a
 //! hardware fault naming the joint.
+#![cfg(feature = "so101")]
 
 mod so101_sim;
 

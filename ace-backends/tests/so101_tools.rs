@@ -1,5 +1,6 @@
 //! The CLI tools (scan, status, calibrate, teleop) and LeRobot calibration files, against the
 //! bus simulator.
+#![cfg(feature = "so101")]
 
 mod so101_sim;
 
