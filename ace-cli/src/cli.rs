@@ -22,6 +22,8 @@ pub struct Cli {
 enum Command {
     /// Run an instruction end to end on the configured stack.
     Run(RunArgs),
+    /// Run the paper's evaluation protocol in simulation.
+    Bench(crate::bench::BenchArgs),
     /// Validate a stack file without running it.
     Check {
         /// The stack file.
@@ -99,6 +101,7 @@ pub(crate) async fn dispatch(cli: Cli, registry: Registry) -> anyhow::Result<Exi
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => crate::run::run(args, registry).await,
+        Command::Bench(args) => crate::bench::bench(args, registry).await,
         Command::Render { config, out, seed } => {
             let cfg = load_config(&config, &registry)?;
             crate::render::render(&cfg, &registry, &out, seed).await?;

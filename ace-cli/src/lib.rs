@@ -11,6 +11,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bench;
 mod cli;
 mod print;
 mod render;

@@ -69,7 +69,10 @@ pub(crate) fn line(e: &Event) -> Option<String> {
                     .unwrap_or_default()
             )
         }
-        EventKind::TrackingStarted => "tracking".to_string(),
+        EventKind::TrackingStarted { object_id, .. } => match object_id {
+            Some(id) => format!("tracking {id}; executing"),
+            None => "tracking; executing".to_string(),
+        },
         EventKind::ChunkExecuted { .. } => return None,
         EventKind::Verified {
             outcome,

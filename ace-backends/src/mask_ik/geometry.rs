@@ -6,7 +6,7 @@
 //! place footprint says, on whatever surface lies under it.
 
 use ace_core::{BinaryMask, Error, Frame, MaskRole, PixelPoint, Result};
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 
 /// Where to grasp and where to release.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,29 +126,25 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
     let pick = Point3::new(cx, cy, table_z + height / 2.0);
     let yaw = face_yaw(&top);
 
-    // The footprint is the pick region translated in the image: carry the offset between the
-    // surface point under the pick centroid and the object centre over to the place centroid.
-    let surface_z = percentile(pts.iter().map(|p| p.z).collect(), 0.5);
-    let pick_px = mask
-        .centroid(MaskRole::Pick)
-        .ok_or_else(|| Error::perception("empty pick region"))?;
+    // The place centroid marks where the object's base centre goes: the ray through it meets
+    // the surface under the footprint (the table, or the top of an object to stack on). The
+    // engine centres footprints on zone and object centroids, which are surface points, so the
+    // same reading keeps the object inside a zone instead of shifted towards the camera by
+    // the object's height.
     let place_px = mask
         .centroid(MaskRole::Place)
         .ok_or_else(|| Error::perception("the goal mask has no place region"))?;
-    let s_pick = ray_at_height(frame, pick_px, surface_z)?;
-    let offset = Vector3::new(pick.x - s_pick.x, pick.y - s_pick.y, 0.0);
     let under = region_points(frame, &mask.place())?;
+    // The median, not the top: a footprint that grazes a neighbouring object must not turn a
+    // table placement into a stack. Less than half a cube of height is the table.
     let base_z = if under.is_empty() {
         table_z
     } else {
-        percentile(under.iter().map(|p| p.z).collect(), 0.9).max(table_z)
+        let z = percentile(under.iter().map(|p| p.z).collect(), 0.5);
+        if z - table_z < height / 2.0 { table_z } else { z }
     };
-    let s_place = ray_at_height(frame, place_px, base_z + (surface_z - table_z))?;
-    let place = Point3::new(
-        s_place.x + offset.x,
-        s_place.y + offset.y,
-        base_z + height / 2.0,
-    );
+    let base = ray_at_height(frame, place_px, base_z)?;
+    let place = Point3::new(base.x, base.y, base_z + height / 2.0);
     Ok(Targets {
         pick,
         yaw,

@@ -409,12 +409,17 @@ pub(crate) fn used_numbers(toks: &[Tok]) -> Vec<(usize, i64)> {
         if cue {
             let mut j = i + 1;
             loop {
+                let start = j;
                 while toks
                     .get(j)
                     .and_then(Tok::word)
                     .is_some_and(|w| FILLER.contains(&w) && w != "of")
                 {
                     j += 1;
+                }
+                // "with the value 4" names the target, not a cube to use.
+                if toks[start..j].iter().any(|t| t.is_word("value")) {
+                    break;
                 }
                 match toks.get(j) {
                     Some(Tok::Num(n)) => {

@@ -94,6 +94,11 @@ pub(crate) fn object_mask(frame: &Frame, object: &str) -> Option<BinaryMask> {
     Some(seg.mask_of(seg_id(frame, object)?))
 }
 
+/// A zone's rectangle projected into a frame's image and filled (for checks and benches).
+pub fn zone_region(world: &dyn SimWorld, frame: &Frame, z: &TruthZone) -> Option<BinaryMask> {
+    zone_mask(world, frame, z)
+}
+
 /// A zone's rectangle projected into the image and filled.
 pub(crate) fn zone_mask(world: &dyn SimWorld, frame: &Frame, z: &TruthZone) -> Option<BinaryMask> {
     let c = z.centre;

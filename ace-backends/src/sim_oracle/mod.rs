@@ -11,7 +11,7 @@ mod tracker;
 use ace_core::Registry;
 
 pub use approver::{OracleApprover, OracleApproverConfig, OracleMode};
-pub use grounder::{NoiseConfig, SimGrounderConfig, SimOracleGrounder};
+pub use grounder::{NoiseConfig, SimGrounderConfig, SimOracleGrounder, zone_region};
 pub use tracker::{SimOracleTracker, SimTrackerConfig};
 
 /// Registers the oracle grounder, tracker and approver.

@@ -80,8 +80,15 @@ pub enum EventKind {
         /// What they said, for rejections and aborts.
         feedback: Option<String>,
     },
-    /// The tracker started on the approved mask.
-    TrackingStarted,
+    /// The tracker started on the approved mask: execution follows.
+    TrackingStarted {
+        /// The grounder's identity of the object to pick, when it has one.
+        object_id: Option<String>,
+        /// Centroid of the approved pick region.
+        pick_centroid: Option<crate::mask::PixelPoint>,
+        /// Centroid of the approved place region.
+        place_centroid: Option<crate::mask::PixelPoint>,
+    },
     /// One chunk of actions ran.
     ChunkExecuted {
         /// Actions sent from this chunk.

@@ -1,4 +1,4 @@
-//! Place geometry in the image: where the picked object's footprint goes for each [`PlaceSpec`].
+//! Place geometry in the image: where the picked object's footprint goes for each [`PlaceSpec`](crate::workflow::PlaceSpec).
 //!
 //! The unified mask's place region is the pick region moved to a target point (the paper's
 //! composition). These functions pick that point from grounded regions; they are pure.

@@ -126,7 +126,7 @@ impl Run {
             },
         };
         ev.grounding_score = grounded.score;
-        let object_id = grounded.object_id.clone();
+        let mut object_id = grounded.object_id.clone();
         self.commit(Record::MaskSet {
             step_id: goal.id.clone(),
             mask: grounded.mask.clone(),
@@ -151,7 +151,7 @@ impl Run {
         // Review: nothing moves before the verdict.
         let t = Instant::now();
         let reviewed = self
-            .review(goal, grounded.mask, frame.clone(), attempt)
+            .review(goal, grounded.mask, frame.clone(), attempt, &mut object_id)
             .await?;
         self.add_stage("review", t);
         let mask = match reviewed {
@@ -166,7 +166,14 @@ impl Run {
             .start(frame.clone(), mask.clone(), !lockstep)
             .await?;
         self.commit(Record::Tracking { on: true }).await?;
-        self.emit(Some(&goal.id), EventKind::TrackingStarted);
+        self.emit(
+            Some(&goal.id),
+            EventKind::TrackingStarted {
+                object_id: object_id.clone(),
+                pick_centroid: mask.centroid(MaskRole::Pick),
+                place_centroid: mask.centroid(MaskRole::Place),
+            },
+        );
         self.add_stage("track", t);
 
         // Execute.
@@ -366,6 +373,7 @@ impl Run {
         mut mask: GoalMask,
         frame: Arc<Frame>,
         attempt: u32,
+        object_id: &mut Option<ObjectId>,
     ) -> Result<Reviewed> {
         for round in 1..=self.parts.config.max_review_rounds {
             self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
@@ -448,11 +456,17 @@ impl Run {
                             let hit = cands
                                 .iter()
                                 .position(|c| c.mask.get(p.x as u32, p.y as u32));
-                            match hit {
-                                Some(i) => cands[i].mask.clone(),
-                                None => choose(cands, None, None)
-                                    .map(|c| c.mask)
-                                    .unwrap_or_else(|| mask.pick()),
+                            let chosen = match hit {
+                                Some(i) => Some(cands[i].clone()),
+                                None => choose(cands, None, None),
+                            };
+                            match chosen {
+                                // The click names the object: its identity replaces the old one.
+                                Some(c) => {
+                                    *object_id = c.object_id.clone().or(object_id.take());
+                                    c.mask
+                                }
+                                None => mask.pick(),
                             }
                         }
                         None => mask.pick(),

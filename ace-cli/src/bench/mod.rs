@@ -1,0 +1,207 @@
+//! `ace bench`: the paper's evaluation protocol in simulation.
+//!
+//! N trials with seeded layouts and paraphrased instructions; success by the ground truth, the
+//! 20-point fine-grained score for formula assembly, grounding accuracy, and the secondary
+//! metrics; `--approval auto | oracle` is the paper's human-verification ablation.
+
+pub mod bank;
+mod report;
+pub mod score;
+pub mod trial;
+
+use std::io::BufRead;
+use std::path::PathBuf;
+use std::process::{ExitCode, Stdio};
+use std::sync::{Arc, Mutex};
+
+use ace_core::{Registry, Slot, StackConfig};
+use anyhow::Context;
+use clap::Args;
+
+use bank::{Bank, Task};
+use trial::TrialRecord;
+
+/// `ace bench` arguments.
+#[derive(Debug, Args, Clone)]
+pub(crate) struct BenchArgs {
+    /// The stack file (a simulated arm: the metrics read ground truth).
+    #[arg(short, long)]
+    pub(crate) config: PathBuf,
+    /// Which task family.
+    #[arg(long, value_enum)]
+    pub(crate) task: Task,
+    /// How many trials.
+    #[arg(long, default_value_t = 10)]
+    pub(crate) trials: usize,
+    /// Seed of the whole run (each trial's layout, phrasing and noise derive from it).
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Override `[approval] kind`: `auto` (no human) or `oracle` (simulated human).
+    #[arg(long)]
+    pub(crate) approval: Option<String>,
+    /// The phrasing bank.
+    #[arg(long, default_value = "configs/bench/phrasings.toml")]
+    pub(crate) phrasings: PathBuf,
+    /// Write every trial's record and the aggregate as JSON here.
+    #[arg(long)]
+    pub(crate) json: Option<PathBuf>,
+    /// Trials run in parallel, each in its own process.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) jobs: usize,
+    /// Run only this trial and print its record as one JSON line (what `--jobs` children do).
+    #[arg(long, hide = true)]
+    pub(crate) only: Option<usize>,
+}
+
+fn bench_config(args: &BenchArgs, registry: &Registry) -> anyhow::Result<StackConfig> {
+    let mut cfg = crate::cli::load_config(&args.config, registry)?;
+    if let Some(kind) = &args.approval {
+        cfg.set_slot(Slot::Approval, kind.clone(), toml::Table::new());
+    }
+    // Thousands of masks per run are not worth a PNG each.
+    cfg.engine.save_frames = false;
+    registry.validate(&cfg).context("bench stack")?;
+    Ok(cfg)
+}
+
+pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result<ExitCode> {
+    let bank = Bank::load(&args.phrasings)?;
+    let cfg = bench_config(&args, &registry)?;
+    if let Some(i) = args.only {
+        let ep = bank::draw(&bank, args.task, args.seed, i);
+        let rec = trial::run_trial(&cfg, &registry, args.task, i, &ep).await?;
+        println!("{}", serde_json::to_string(&rec)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let bar = indicatif::ProgressBar::new(args.trials as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {task} [{bar:30}] {pos}/{len} trials, {elapsed} elapsed, ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!("{:?}", args.task));
+    let records: Vec<TrialRecord> = if args.jobs <= 1 {
+        let mut out = Vec::new();
+        for i in 0..args.trials {
+            let ep = bank::draw(&bank, args.task, args.seed, i);
+            out.push(
+                trial::run_trial(&cfg, &registry, args.task, i, &ep)
+                    .await
+                    .with_context(|| format!("trial {i}"))?,
+            );
+            bar.inc(1);
+        }
+        out
+    } else {
+        parallel(&args, &bar)?
+    };
+    bar.finish_and_clear();
+    let noise = cfg
+        .slot(Slot::Grounder)
+        .keys
+        .get("noise")
+        .map(|v| v.to_string())
+        .unwrap_or_else(|| "none".into());
+    let approval = cfg.slot(Slot::Approval).kind.clone();
+    let agg = report::aggregate(args.task, &records);
+    println!(
+        "{}",
+        report::markdown(args.task, &approval, &noise, &agg, &records)
+    );
+    if let Some(path) = &args.json {
+        let json = serde_json::json!({
+            "task": args.task,
+            "trials": args.trials,
+            "seed": args.seed,
+            "config": args.config,
+            "approval": approval,
+            "noise": noise,
+            "aggregate": agg,
+            "records": records,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("records: {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs trials in child processes of this same binary, `jobs` at a time.
+fn parallel(args: &BenchArgs, bar: &indicatif::ProgressBar) -> anyhow::Result<Vec<TrialRecord>> {
+    let exe =
+        std::env::current_exe().context("cannot find the ace binary to run trials in parallel")?;
+    let next = Arc::new(Mutex::new(0usize));
+    let results = Arc::new(Mutex::new(Vec::new()));
+    let errors = Arc::new(Mutex::new(Vec::new()));
+    std::thread::scope(|scope| {
+        for _ in 0..args.jobs {
+            let (next, results, errors, exe, bar) = (
+                next.clone(),
+                results.clone(),
+                errors.clone(),
+                exe.clone(),
+                bar.clone(),
+            );
+            scope.spawn(move || {
+                loop {
+                    let i = {
+                        let mut n = next.lock().unwrap();
+                        if *n >= args.trials {
+                            return;
+                        }
+                        *n += 1;
+                        *n - 1
+                    };
+                    let mut cmd = std::process::Command::new(&exe);
+                    cmd.arg("bench")
+                        .arg("--config")
+                        .arg(&args.config)
+                        .arg("--task")
+                        .arg(format!("{:?}", args.task).to_lowercase());
+                    cmd.arg("--seed")
+                        .arg(args.seed.to_string())
+                        .arg("--phrasings")
+                        .arg(&args.phrasings)
+                        .arg("--only")
+                        .arg(i.to_string());
+                    if let Some(a) = &args.approval {
+                        cmd.arg("--approval").arg(a);
+                    }
+                    let out = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).output();
+                    match out {
+                        Ok(o) if o.status.success() => {
+                            let line = o
+                                .stdout
+                                .lines()
+                                .map_while(Result::ok)
+                                .find(|l| l.starts_with('{'));
+                            match line.map(|l| serde_json::from_str::<TrialRecord>(&l)) {
+                                Some(Ok(r)) => results.lock().unwrap().push(r),
+                                _ => errors
+                                    .lock()
+                                    .unwrap()
+                                    .push(format!("trial {i}: no record in the child's output")),
+                            }
+                        }
+                        Ok(o) => errors.lock().unwrap().push(format!(
+                            "trial {i}: {}",
+                            String::from_utf8_lossy(&o.stderr).trim()
+                        )),
+                        Err(e) => errors
+                            .lock()
+                            .unwrap()
+                            .push(format!("trial {i}: cannot start {}: {e}", exe.display())),
+                    }
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    let errors = errors.lock().unwrap();
+    anyhow::ensure!(errors.is_empty(), "{}", errors.join("\n"));
+    let mut r = results.lock().unwrap().clone();
+    r.sort_by_key(|t| t.index);
+    Ok(r)
+}

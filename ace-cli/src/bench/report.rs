@@ -1,0 +1,154 @@
+//! The result table in the paper's layout, and the aggregate for JSON.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use super::bank::Task;
+use super::score::wilson;
+use super::trial::{Cause, TrialRecord};
+
+/// Aggregate metrics of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Aggregate {
+    /// Trials.
+    pub n: usize,
+    /// Success rate and its Wilson 95 % interval.
+    pub success_rate: (f64, f64, f64),
+    /// Mean fine-grained score (formula).
+    pub mean_fgs: Option<f64>,
+    /// Episode grounding accuracy and interval.
+    pub grounding_accuracy: (f64, f64, f64),
+    /// Fraction of executed attempts whose mask was right.
+    pub step_grounding_accuracy: f64,
+    /// Reviews answered per executed step.
+    pub approvals_per_step: f64,
+    /// Episodes with at least one revision.
+    pub replanning_rate: f64,
+    /// Mean grasp retries per episode.
+    pub retries_per_episode: f64,
+    /// Mean wall time per episode, seconds.
+    pub wall_s_per_episode: f64,
+    /// Failures by cause.
+    pub failures: BTreeMap<String, usize>,
+}
+
+fn rate(k: usize, n: usize) -> (f64, f64, f64) {
+    let (lo, hi) = wilson(k, n);
+    (if n == 0 { 0.0 } else { k as f64 / n as f64 }, lo, hi)
+}
+
+/// Aggregates trial records.
+pub fn aggregate(task: Task, r: &[TrialRecord]) -> Aggregate {
+    let n = r.len();
+    let attempts: Vec<_> = r.iter().flat_map(|t| &t.attempts).collect();
+    let steps: usize = r.iter().map(|t| t.steps.max(1)).sum();
+    let mut failures = BTreeMap::new();
+    for t in r {
+        if let Some(c) = t.cause {
+            let name = match c {
+                Cause::Planning => "planning",
+                Cause::Approval => "approval",
+                Cause::Grounding => "grounding",
+                Cause::Tracking => "tracking",
+                Cause::GraspPolicy => "grasp/policy",
+                Cause::Verification => "verification",
+                Cause::Other => "other",
+            };
+            *failures.entry(name.to_string()).or_insert(0) += 1;
+        }
+    }
+    let nf = n.max(1) as f64;
+    Aggregate {
+        n,
+        success_rate: rate(r.iter().filter(|t| t.success).count(), n),
+        mean_fgs: (task == Task::Formula).then(|| {
+            r.iter()
+                .filter_map(|t| t.fgs)
+                .map(|f| f.total as f64)
+                .sum::<f64>()
+                / nf
+        }),
+        grounding_accuracy: rate(r.iter().filter(|t| t.grounding_ok).count(), n),
+        step_grounding_accuracy: if attempts.is_empty() {
+            0.0
+        } else {
+            attempts.iter().filter(|a| a.pick_ok && a.place_ok).count() as f64
+                / attempts.len() as f64
+        },
+        approvals_per_step: r
+            .iter()
+            .map(|t| (t.approvals + t.corrections + t.rejections) as f64)
+            .sum::<f64>()
+            / steps as f64,
+        replanning_rate: r.iter().filter(|t| t.replans > 0).count() as f64 / nf,
+        retries_per_episode: r.iter().map(|t| t.retries as f64).sum::<f64>() / nf,
+        wall_s_per_episode: r.iter().map(|t| t.wall_s).sum::<f64>() / nf,
+        failures,
+    }
+}
+
+fn pct(v: (f64, f64, f64)) -> String {
+    format!("{:.1} [{:.0}–{:.0}]", v.0 * 100.0, v.1 * 100.0, v.2 * 100.0)
+}
+
+/// The table (markdown), then the secondary metrics and per-trial lines.
+pub fn markdown(
+    task: Task,
+    approval: &str,
+    noise: &str,
+    a: &Aggregate,
+    r: &[TrialRecord],
+) -> String {
+    let mut s = String::new();
+    let setting = if approval == "auto" {
+        "ACE (w/o. human verification)"
+    } else {
+        "ACE (simulated human verification)"
+    };
+    match task {
+        Task::Formula => {
+            s.push_str("| Method | avg. FGS (max 20) | SR (%) [95% CI] | GA (%) [95% CI] |\n|---|---|---|---|\n");
+            s.push_str(&format!(
+                "| {setting} | {:.1} | {} | {} |\n",
+                a.mean_fgs.unwrap_or(0.0),
+                pct(a.success_rate),
+                pct(a.grounding_accuracy)
+            ));
+        }
+        Task::Retrieval => {
+            s.push_str("| Method | SR (%) [95% CI] | GA (%) [95% CI] |\n|---|---|---|\n");
+            s.push_str(&format!(
+                "| {setting} | {} | {} |\n",
+                pct(a.success_rate),
+                pct(a.grounding_accuracy)
+            ));
+        }
+    }
+    s.push_str(&format!(
+        "\n{} trials, approval `{approval}`, grounder noise {noise}\nstep grounding accuracy {:.1} %, reviews per step {:.2}, replanning rate {:.0} %, retries per episode {:.2}, wall {:.1} s per episode\n",
+        a.n, a.step_grounding_accuracy * 100.0, a.approvals_per_step, a.replanning_rate * 100.0, a.retries_per_episode, a.wall_s_per_episode
+    ));
+    if !a.failures.is_empty() {
+        let f: Vec<String> = a.failures.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        s.push_str(&format!("failures by cause: {}\n", f.join(", ")));
+    }
+    for t in r {
+        s.push_str(&format!(
+            "  trial {:>2} seed {:>10} {} {}{} — \"{}\"{}\n",
+            t.index,
+            t.episode.seed,
+            if t.success { "ok  " } else { "FAIL" },
+            t.fgs
+                .map(|f| format!("FGS {:>2} ", f.total))
+                .unwrap_or_default(),
+            if t.grounding_ok { "GA ok" } else { "GA miss" },
+            t.episode.instruction,
+            t.error
+                .as_ref()
+                .map(|e| format!(" [error: {e}]"))
+                .unwrap_or_default(),
+        ));
+    }
+    s
+}

@@ -1,0 +1,363 @@
+//! One bench trial: build the stack for the episode, run the engine, score against the truth.
+
+use std::collections::BTreeMap;
+
+use ace_backends::sim::{SimTruth, sim_world};
+use ace_backends::sim_oracle::{names::canonical_zone, zone_region};
+use ace_core::{
+    BuildContext, Engine, EventKind, Memory, Outcome, PlaceSpec, Registry, Slot, StackConfig,
+    TaskId, TaskStatus,
+};
+use serde::{Deserialize, Serialize};
+
+use super::bank::{Episode, Task};
+use super::score::{Fgs, RoleRecord, evaluate, fine_grained};
+
+/// One execution attempt as the bench saw it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttemptRecord {
+    /// The step.
+    pub step_id: String,
+    /// Attempt number on that step.
+    pub attempt: u32,
+    /// The object the arm went for (the grounder's identity).
+    pub object_id: Option<String>,
+    /// The object the step meant.
+    pub intended: Option<String>,
+    /// Whether the approved pick region was on the intended object.
+    pub pick_ok: bool,
+    /// Whether the approved place region was in the intended zone.
+    pub place_ok: bool,
+    /// The verified outcome.
+    pub outcome: String,
+}
+
+/// Why a failed trial failed (the first cause that applies).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "kebab-case")]
+pub enum Cause {
+    /// The planner failed or gave up.
+    Planning,
+    /// The reviewer stopped the task.
+    Approval,
+    /// A mask missed the intended object or place and was executed.
+    Grounding,
+    /// The object was lost.
+    Tracking,
+    /// Grasps missed or dropped, or the policy faulted.
+    GraspPolicy,
+    /// The engine believed success that the ground truth denies.
+    Verification,
+    /// Anything else.
+    Other,
+}
+
+/// Everything recorded about one trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialRecord {
+    /// Index in the run.
+    pub index: usize,
+    /// The task family.
+    pub task: Task,
+    /// What was drawn.
+    pub episode: Episode,
+    /// Where every cube started (id → x, y in metres).
+    pub layout: BTreeMap<String, [f64; 2]>,
+    /// Where every cube ended.
+    pub final_positions: BTreeMap<String, [f64; 2]>,
+    /// Success by the ground truth.
+    pub success: bool,
+    /// The engine's own ending.
+    pub status: String,
+    /// Formula: the fine-grained score.
+    pub fgs: Option<Fgs>,
+    /// Formula: per role.
+    pub roles: Option<[RoleRecord; 3]>,
+    /// Formula: the symbols in slots 1–3 at the end.
+    pub final_slots: Option<[Option<String>; 3]>,
+    /// Every executed attempt's mask was right (pick and place).
+    pub grounding_ok: bool,
+    /// Attempts.
+    pub attempts: Vec<AttemptRecord>,
+    /// Reviews approved / corrected / rejected.
+    pub approvals: u32,
+    /// Corrections by the reviewer.
+    pub corrections: u32,
+    /// Rejections by the reviewer.
+    pub rejections: u32,
+    /// Workflow revisions.
+    pub replans: u32,
+    /// Grasp retries.
+    pub retries: u32,
+    /// Steps in the final workflow.
+    pub steps: usize,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+    /// Why it failed, when it did.
+    pub cause: Option<Cause>,
+    /// A setup or run error, when there was one.
+    pub error: Option<String>,
+}
+
+fn positions(truth: &SimTruth) -> BTreeMap<String, [f64; 2]> {
+    truth
+        .objects
+        .iter()
+        .map(|o| (o.id.clone(), [o.position[0], o.position[1]]))
+        .collect()
+}
+
+fn symbol_of(truth: &SimTruth, id: &str) -> Option<String> {
+    truth.object(id).map(|o| o.symbol.clone())
+}
+
+fn in_zone(truth: &SimTruth, id: &str, zone: &str) -> bool {
+    match (
+        truth.object(id),
+        truth
+            .zones
+            .iter()
+            .find(|z| canonical_zone(&z.name) == canonical_zone(zone)),
+    ) {
+        (Some(o), Some(z)) => !o.held && z.contains(o.position),
+        _ => false,
+    }
+}
+
+/// Runs one trial of `cfg` (already set up for the bench) on `ep`.
+pub async fn run_trial(
+    cfg: &StackConfig,
+    registry: &Registry,
+    task: Task,
+    index: usize,
+    ep: &Episode,
+) -> anyhow::Result<TrialRecord> {
+    let mut cfg = cfg.clone();
+    let mut arm = cfg.slot(Slot::Arm).keys.clone();
+    let mut layout = arm
+        .get("layout")
+        .and_then(|v| v.as_table().cloned())
+        .unwrap_or_default();
+    layout.insert(
+        "cubes".into(),
+        toml::Value::Array(
+            ep.cubes
+                .iter()
+                .map(|c| toml::Value::String(c.clone()))
+                .collect(),
+        ),
+    );
+    arm.insert("layout".into(), toml::Value::Table(layout));
+    let arm_kind = cfg.slot(Slot::Arm).kind.clone();
+    cfg.set_slot(Slot::Arm, arm_kind, arm);
+    cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
+    registry.validate(&cfg)?;
+    let ctx = BuildContext::new(cfg.base_dir.clone(), ep.seed);
+    let stack = registry.build(&cfg, &ctx)?;
+    let world = sim_world(&ctx, "ace bench")?;
+    // A second view of the same fixed camera, for the geometry of the grounding check.
+    let mut camera = registry.build_camera(cfg.slot(Slot::Camera), &ctx)?;
+    let frame = camera.capture().await?;
+    let layout = positions(&world.truth().await?);
+    let mut engine = Engine::new(stack);
+    let mut rx = engine.subscribe();
+    let task_id = TaskId::new(format!("bench-{index}"));
+    let result = engine.run(task_id.clone(), ep.instruction.clone()).await;
+    let mut events = Vec::new();
+    while let Ok(e) = rx.try_recv() {
+        events.push(e);
+    }
+    let truth = world.truth().await?;
+    let final_positions = positions(&truth);
+    let mem = Memory::replay(&engine.store().load(&task_id).await?);
+    let goals: BTreeMap<String, ace_core::SubGoal> = mem
+        .live
+        .workflow
+        .steps()
+        .iter()
+        .map(|s| (s.goal.id.clone(), s.goal.clone()))
+        .collect();
+
+    // Attempts, from the event stream.
+    let mut attempts: Vec<AttemptRecord> = Vec::new();
+    let mut current: Option<(String, u32)> = None;
+    for e in &events {
+        match &e.kind {
+            EventKind::StepStarted { attempt, .. } => {
+                current = e.step_id.clone().map(|s| (s, *attempt))
+            }
+            EventKind::TrackingStarted {
+                object_id,
+                place_centroid,
+                ..
+            } => {
+                let Some((step, attempt)) = current.clone() else {
+                    continue;
+                };
+                let goal = goals.get(&step);
+                let intended = goal.and_then(|g| g.pick.object_id.clone());
+                let pick_ok = intended.is_none() || intended == *object_id;
+                let place_ok = match (goal.map(|g| &g.place), place_centroid) {
+                    (Some(PlaceSpec::Zone { name }), Some(c)) => truth
+                        .zones
+                        .iter()
+                        .find(|z| canonical_zone(&z.name) == canonical_zone(name))
+                        .and_then(|z| zone_region(world.as_ref(), &frame, z))
+                        .is_some_and(|m| m.get(c.x.round() as u32, c.y.round() as u32)),
+                    _ => true,
+                };
+                attempts.push(AttemptRecord {
+                    step_id: step,
+                    attempt,
+                    object_id: object_id.clone(),
+                    intended,
+                    pick_ok,
+                    place_ok,
+                    outcome: "running".into(),
+                });
+            }
+            EventKind::Verified { outcome, .. } => {
+                if let Some(a) = attempts.last_mut()
+                    && a.outcome == "running"
+                {
+                    a.outcome = outcome.name().to_string();
+                }
+            }
+            _ => {}
+        }
+    }
+    let grounding_ok = !attempts.is_empty() && attempts.iter().all(|a| a.pick_ok && a.place_ok);
+    let grasped = |id: &str| {
+        attempts.iter().any(|a| {
+            a.object_id.as_deref() == Some(id)
+                && matches!(a.outcome.as_str(), "succeeded" | "misplaced" | "dropped")
+        })
+    };
+
+    let (success, fgs, roles, final_slots) = match task {
+        Task::Formula => {
+            let target = ep.target.unwrap_or(0);
+            let mut roles: [RoleRecord; 3] = Default::default();
+            let mut final_slots: [Option<String>; 3] = Default::default();
+            for k in 0..3 {
+                let slot = format!("slot_{}", k + 1);
+                let for_slot = |g: &ace_core::SubGoal| matches!(&g.place, PlaceSpec::Zone { name } if canonical_zone(name) == slot);
+                let planned = mem
+                    .live
+                    .workflow
+                    .steps()
+                    .iter()
+                    .rev()
+                    .find(|s| {
+                        s.status != ace_core::workflow::StepStatus::Superseded && for_slot(&s.goal)
+                    })
+                    .and_then(|s| s.goal.pick.object_id.clone());
+                let executed = attempts
+                    .iter()
+                    .rev()
+                    .find(|a| goals.get(&a.step_id).is_some_and(for_slot))
+                    .and_then(|a| a.object_id.clone());
+                roles[k] = RoleRecord {
+                    planned: planned.as_deref().and_then(|id| symbol_of(&truth, id)),
+                    executed: executed.as_deref().and_then(|id| symbol_of(&truth, id)),
+                    grasped: executed.as_deref().is_some_and(grasped),
+                    placed: executed
+                        .as_deref()
+                        .is_some_and(|id| in_zone(&truth, id, &slot)),
+                };
+                final_slots[k] = truth
+                    .objects
+                    .iter()
+                    .find(|o| in_zone(&truth, &o.id, &slot))
+                    .map(|o| o.symbol.clone());
+            }
+            let ok = matches!((&final_slots[0], &final_slots[1], &final_slots[2]), (Some(a), Some(op), Some(b)) if evaluate(a, op, b) == Some(target));
+            (
+                ok,
+                Some(fine_grained(target, &roles, &final_slots)),
+                Some(roles),
+                Some(final_slots),
+            )
+        }
+        Task::Retrieval => {
+            let t = ep.threshold.unwrap_or(0);
+            let below = ep.below_side.clone().unwrap_or_else(|| "left".into());
+            let above = if below == "left" { "right" } else { "left" };
+            let ok = truth
+                .objects
+                .iter()
+                .filter_map(|o| o.symbol.parse::<i64>().ok().map(|v| (o, v)))
+                .all(|(o, v)| {
+                    let side = if v < t { &below } else { above };
+                    in_zone(&truth, &o.id, &format!("{side}_area"))
+                });
+            (ok, None, None, None)
+        }
+    };
+
+    let (status, error, summary) = match &result {
+        Ok(s) => (format!("{:?}", s.status), None, Some(s.clone())),
+        Err(e) => ("error".to_string(), Some(e.to_string()), None),
+    };
+    let cause = if success {
+        None
+    } else {
+        let reason = match summary.as_ref().map(|s| &s.status) {
+            Some(TaskStatus::Aborted { reason }) => reason.clone(),
+            _ => String::new(),
+        };
+        Some(
+            if reason.contains("planning failed")
+                || reason.contains("revision failed")
+                || goals.is_empty()
+            {
+                Cause::Planning
+            } else if reason.contains("reviewer") {
+                Cause::Approval
+            } else if !grounding_ok && !attempts.is_empty() {
+                Cause::Grounding
+            } else if attempts.iter().any(|a| a.outcome == "target-lost") {
+                Cause::Tracking
+            } else if attempts.iter().any(|a| {
+                matches!(
+                    a.outcome.as_str(),
+                    "grasp-missed" | "dropped" | "fault" | "running"
+                )
+            }) || summary.as_ref().is_some_and(|s| {
+                s.reports
+                    .iter()
+                    .any(|r| matches!(r.outcome, Outcome::Fault { .. }))
+            }) {
+                Cause::GraspPolicy
+            } else if summary.as_ref().is_some_and(|s| s.success()) {
+                Cause::Verification
+            } else {
+                Cause::Other
+            },
+        )
+    };
+    let s = summary.as_ref();
+    Ok(TrialRecord {
+        index,
+        task,
+        episode: ep.clone(),
+        layout,
+        final_positions,
+        success,
+        status,
+        fgs,
+        roles,
+        final_slots,
+        grounding_ok,
+        attempts,
+        approvals: s.map_or(0, |s| s.approvals),
+        corrections: s.map_or(0, |s| s.corrections),
+        rejections: s.map_or(0, |s| s.rejections),
+        replans: s.map_or(0, |s| s.replans),
+        retries: s.map_or(0, |s| s.retries),
+        steps: s.map_or(0, |s| s.steps_planned),
+        wall_s: s.map_or(0.0, |s| s.wall.as_secs_f64()),
+        cause,
+        error,
+    })
+}
