@@ -44,6 +44,9 @@ const LINKS: [Link; ARM_JOINTS] = [
     },
 ];
 
+/// x of the shoulder (pan) axis in the base frame.
+pub const SHOULDER_X: f64 = 0.0388353;
+
 /// The grasp point between the pads, in the gripper (wrist_roll) frame.
 pub const GRASP_CENTER: [f64; 3] = [0.0046, 0.0, -0.095];
 
@@ -99,6 +102,10 @@ pub struct IkTarget {
     /// Desired closing direction (gripper +x) in the horizontal plane, e.g. a cube face normal;
     /// `None` leaves the roll free.
     pub closing_dir: Option<Vector3<f64>>,
+    /// Shift of the tool point from the grasp centre towards the moving jaw, metres. The fixed
+    /// jaw does not move, so an open gripper centres an object best a few mm towards the
+    /// moving jaw; the closing jaw then pushes it onto the fixed pad.
+    pub tool_offset: f64,
 }
 
 /// How well a solution meets its target.
@@ -116,9 +123,13 @@ const LAMBDA2: f64 = 1e-4;
 const MAX_STEP: f64 = 0.2;
 const ITERATIONS: usize = 200;
 
+fn tool(t: &IkTarget) -> Point3<f64> {
+    Point3::new(GRASP_CENTER[0] + t.tool_offset, GRASP_CENTER[1], GRASP_CENTER[2])
+}
+
 fn residual(q: &[f64; ARM_JOINTS], t: &IkTarget) -> Vec<f64> {
     let pose = gripper_pose(q);
-    let p = pose * Point3::from(GRASP_CENTER);
+    let p = pose * tool(t);
     let e = t.position - p;
     let mut r = vec![e.x, e.y, e.z];
     if t.down_weight > 0.0 {
@@ -190,7 +201,7 @@ pub fn solve(target: &IkTarget, seed: &[f64; ARM_JOINTS]) -> IkSolution {
         }
     }
     let pose = gripper_pose(&q);
-    let p = pose * Point3::from(GRASP_CENTER);
+    let p = pose * tool(target);
     let a = pose.rotation * -Vector3::z();
     IkSolution {
         q,
@@ -223,7 +234,7 @@ fn dls(
 /// A seed for IK towards `p`: pan pointed at the target, the rest at a folded-over pose.
 pub fn seed_towards(p: &Point3<f64>) -> [f64; ARM_JOINTS] {
     // The pan joint's axis points down (world −z), so positive pan turns towards −y.
-    let pan = -(p.y).atan2(p.x - LINKS[0].pos[0]);
+    let pan = -(p.y).atan2(p.x - SHOULDER_X);
     [
         pan.clamp(JOINT_RANGES[0].0, JOINT_RANGES[0].1),
         -1.2,
@@ -265,6 +276,7 @@ mod tests {
                 position: Point3::new(x, y, 0.0125),
                 down_weight: 0.5,
                 closing_dir: None,
+                tool_offset: 0.0,
             };
             let s = solve(&target, &seed_towards(&target.position));
             assert!(

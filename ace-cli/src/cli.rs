@@ -31,6 +31,9 @@ enum Command {
     },
     /// List the backend kinds this build knows, per slot.
     Kinds,
+    /// Dynamic plugins (`[plugins] libraries = [...]`).
+    #[command(subcommand)]
+    Plugins(PluginsCommand),
     /// Capture one frame from the configured camera and write it as PNG files (RGB, depth and
     /// a coloured segmentation where the camera has them), so a person can look.
     Render {
@@ -44,6 +47,30 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+}
+
+/// `ace plugins …`.
+#[derive(Debug, Subcommand)]
+enum PluginsCommand {
+    /// Show what each library of a stack's `[plugins]` provides (kinds per slot), or why it
+    /// was refused.
+    List {
+        /// The stack file.
+        #[arg(short, long)]
+        config: PathBuf,
+    },
+}
+
+impl Command {
+    /// The stack file of a command that builds a stack: its `[plugins]` load first.
+    fn stack_file(&self) -> Option<&PathBuf> {
+        match self {
+            Command::Run(args) => Some(&args.config),
+            Command::Bench(args) => Some(&args.config),
+            Command::Check { config } | Command::Render { config, .. } => Some(config),
+            Command::Kinds | Command::Plugins(_) => None,
+        }
+    }
 }
 
 /// `ace run` arguments.
@@ -84,8 +111,21 @@ pub(crate) fn load_config(path: &PathBuf, registry: &Registry) -> anyhow::Result
     Ok(cfg)
 }
 
-pub(crate) async fn dispatch(cli: Cli, registry: Registry) -> anyhow::Result<ExitCode> {
+pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result<ExitCode> {
+    // Plugin kinds must exist before the stack is validated.
+    if let Some(path) = cli.command.stack_file() {
+        let cfg = StackConfig::from_file(path)?;
+        crate::plugins::load(&cfg, &mut registry)?;
+    }
     match cli.command {
+        Command::Plugins(PluginsCommand::List { config }) => {
+            let cfg = StackConfig::from_file(&config)?;
+            Ok(if crate::plugins::list(&cfg) {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
         Command::Check { config } => {
             let cfg = load_config(&config, &registry)?;
             println!("{}: ok", config.display());

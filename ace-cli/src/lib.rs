@@ -13,6 +13,7 @@
 
 pub mod bench;
 mod cli;
+pub mod plugins;
 mod print;
 mod render;
 mod run;
@@ -22,6 +23,11 @@ use std::process::ExitCode;
 use ace_core::Registry;
 
 pub use cli::Cli;
+
+/// `docs/custom-backends.md`, whose code blocks are compiled as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../../docs/custom-backends.md")]
+pub struct CustomBackendsDoc;
 
 /// The registry of everything this build of `ace` knows: ace-core's own kinds and the enabled
 /// cargo features of ace-backends.

@@ -20,6 +20,7 @@ pub mod joints;
 pub mod mask;
 pub mod memory;
 pub mod outcome;
+pub mod plugin;
 pub mod registry;
 pub mod traits;
 pub mod workflow;

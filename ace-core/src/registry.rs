@@ -263,9 +263,10 @@ impl Default for Registry {
 }
 
 impl Registry {
-    /// A registry with ace-core's own backends: `[approval] auto`, `[memory] in-memory | run-dir`.
-    pub fn new() -> Self {
-        let mut r = Registry {
+    /// A registry with no kinds at all (not even ace-core's own): what a plugin registers into
+    /// before the host [merges](Registry::merge) it.
+    pub fn empty() -> Self {
+        Registry {
             planners: Factories::default(),
             grounders: Factories::default(),
             trackers: Factories::default(),
@@ -275,7 +276,46 @@ impl Registry {
             approvers: Factories::default(),
             memories: Factories::default(),
             rules: Vec::new(),
-        };
+        }
+    }
+
+    /// Moves every factory and rule of `other` into this registry. A kind registered in both
+    /// is an error naming the slot and kind, and then nothing moves.
+    pub fn merge(&mut self, other: Registry) -> Result<()> {
+        for slot in Slot::ALL {
+            let mine = self.kinds(slot);
+            if let Some(k) = other.kinds(slot).into_iter().find(|k| mine.contains(k)) {
+                return Err(Error::config(format!(
+                    "[{slot}] kind \"{k}\" is already registered; a plugin may add kinds, not replace them"
+                )));
+            }
+        }
+        let Registry {
+            planners,
+            grounders,
+            trackers,
+            policies,
+            arms,
+            cameras,
+            approvers,
+            memories,
+            rules,
+        } = other;
+        self.planners.by_kind.extend(planners.by_kind);
+        self.grounders.by_kind.extend(grounders.by_kind);
+        self.trackers.by_kind.extend(trackers.by_kind);
+        self.policies.by_kind.extend(policies.by_kind);
+        self.arms.by_kind.extend(arms.by_kind);
+        self.cameras.by_kind.extend(cameras.by_kind);
+        self.approvers.by_kind.extend(approvers.by_kind);
+        self.memories.by_kind.extend(memories.by_kind);
+        self.rules.extend(rules);
+        Ok(())
+    }
+
+    /// A registry with ace-core's own backends: `[approval] auto`, `[memory] in-memory | run-dir`.
+    pub fn new() -> Self {
+        let mut r = Registry::empty();
         r.approver("auto", |_: NoKeys, _| Ok(Box::new(AutoApprover)));
         r.memory("in-memory", |_: NoKeys, _| {
             Ok(Box::new(InMemoryStore::new()))

@@ -102,6 +102,51 @@ fn face_yaw(points: &[Point3<f64>]) -> f64 {
     best
 }
 
+/// Centroid of the whole place footprint. Where the footprint overlaps the pick region (a small
+/// correction of an object already near its target) the mask shows only part of it, whose
+/// centroid is biased away from the object; the footprint is the pick region moved, so the
+/// move that best explains the visible place pixels gives it back.
+pub fn footprint_centroid(mask: &ace_core::GoalMask) -> Result<PixelPoint> {
+    let place_c = mask
+        .centroid(MaskRole::Place)
+        .ok_or_else(|| Error::perception("the goal mask has no place region"))?;
+    let (pick, place) = (mask.pick(), mask.place());
+    let pick_c = pick.centroid().ok_or_else(|| Error::perception("empty pick region"))?;
+    if place.area() * 10 >= pick.area() * 9 {
+        return Ok(place_c);
+    }
+    let (w, h) = mask.size();
+    let pts: Vec<(i32, i32)> = (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .filter(|&(x, y)| pick.get(x, y))
+        .map(|(x, y)| (x as i32, y as i32))
+        .collect();
+    let (dx0, dy0) = ((place_c.x - pick_c.x).round() as i32, (place_c.y - pick_c.y).round() as i32);
+    let mut best = (i64::MIN, dx0, dy0);
+    for dy in dy0 - 15..=dy0 + 15 {
+        for dx in dx0 - 15..=dx0 + 15 {
+            let mut score = 0i64;
+            for &(x, y) in &pts {
+                let (u, v) = (x + dx, y + dy);
+                if u < 0 || v < 0 {
+                    score -= 1;
+                    continue;
+                }
+                let (u, v) = (u as u32, v as u32);
+                if place.get(u, v) {
+                    score += 1;
+                } else if !pick.get(u, v) {
+                    score -= 1;
+                }
+            }
+            if score > best.0 {
+                best = (score, dx, dy);
+            }
+        }
+    }
+    Ok(PixelPoint::new(pick_c.x + best.1 as f32, pick_c.y + best.2 as f32))
+}
+
 /// Estimates pick and place targets from the mask on this frame.
 pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result<Targets> {
     let pick_region = mask.pick();
@@ -131,9 +176,7 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
     // engine centres footprints on zone and object centroids, which are surface points, so the
     // same reading keeps the object inside a zone instead of shifted towards the camera by
     // the object's height.
-    let place_px = mask
-        .centroid(MaskRole::Place)
-        .ok_or_else(|| Error::perception("the goal mask has no place region"))?;
+    let place_px = footprint_centroid(mask)?;
     let under = region_points(frame, &mask.place())?;
     // The median, not the top: a footprint that grazes a neighbouring object must not turn a
     // table placement into a stack. Less than half a cube of height is the table.
@@ -157,6 +200,16 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn footprint_centroid_undoes_overlap() {
+        let pick = BinaryMask::rect(60, 40, ace_core::BBox { x0: 10, y0: 10, x1: 20, y1: 20 });
+        let m = ace_core::GoalMask::compose(&pick, PixelPoint::new(18.5, 14.5)).unwrap();
+        let c = footprint_centroid(&m).unwrap();
+        assert!((c.x - 18.5).abs() < 0.6 && (c.y - 14.5).abs() < 0.6, "{c:?}");
+        let far = ace_core::GoalMask::compose(&pick, PixelPoint::new(44.5, 30.5)).unwrap();
+        assert_eq!(footprint_centroid(&far).unwrap(), far.centroid(MaskRole::Place).unwrap());
+    }
 
     #[test]
     fn yaw_of_a_rotated_square() {

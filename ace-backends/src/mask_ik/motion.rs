@@ -21,16 +21,20 @@ pub struct MotionConfig {
     pub phase_s: [f64; 9],
     /// Joint pose to end at (out of the camera's way), radians.
     pub rest_pose: [f64; ARM_JOINTS],
+    /// How far towards the moving jaw the object is centred when grasping, metres (the fixed
+    /// jaw has no clearance of its own).
+    pub grasp_offset: f64,
 }
 
 impl Default for MotionConfig {
     fn default() -> Self {
         MotionConfig {
             approach_height: 0.06,
-            lift_height: 0.08,
+            lift_height: 0.10,
             release_clearance: 0.004,
             phase_s: [1.5, 1.0, 1.0, 1.0, 1.5, 1.0, 0.4, 0.8, 1.0],
-            rest_pose: [0.0, -1.6, 1.45, 0.9, 0.0],
+            rest_pose: [1.9, -1.0, 1.2, 1.0, 0.0],
+            grasp_offset: 0.006,
         }
     }
 }
@@ -130,6 +134,25 @@ impl Builder {
     }
 }
 
+/// The jaws close along the cube face normal nearest the radial direction from the shoulder:
+/// a square's faces repeat every 90°, and the radial choice keeps the wrist roll small.
+pub fn closing_direction(pick: Point3<f64>, yaw: f64) -> Vector3<f64> {
+    let radial = pick.y.atan2(pick.x - kinematics::SHOULDER_X);
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let best = (0..4)
+        .map(|k| yaw + k as f64 * quarter)
+        .min_by(|a, b| {
+            let d = |v: f64| {
+                // Distance modulo 180°: closing either way grips the same two faces.
+                let x = (v - radial).rem_euclid(std::f64::consts::PI);
+                x.min(std::f64::consts::PI - x)
+            };
+            d(*a).total_cmp(&d(*b))
+        })
+        .unwrap_or(yaw);
+    Vector3::new(best.cos(), best.sin(), 0.0)
+}
+
 /// Plans the whole primitive from the current joints to the rest pose.
 pub fn plan(
     cfg: &MotionConfig,
@@ -140,16 +163,18 @@ pub fn plan(
     place: Point3<f64>,
     dt: f64,
 ) -> Trajectory {
-    let closing = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+    let closing = closing_direction(pick, yaw);
     let grasp_t = |p: Point3<f64>, w: f64| IkTarget {
         position: p,
         down_weight: w,
         closing_dir: Some(closing),
+        tool_offset: cfg.grasp_offset,
     };
     let carry_t = |p: Point3<f64>, w: f64| IkTarget {
         position: p,
         down_weight: w,
         closing_dir: None,
+        tool_offset: 0.0,
     };
     let mut b = Builder {
         out: Vec::new(),

@@ -33,7 +33,7 @@ impl Default for MujocoArmConfig {
             layout: LayoutConfig::default(),
             control_period_ms: 20.0,
             max_step_rad: 0.1,
-            rest_pose: [0.0, -1.6, 1.45, 0.9, 0.0],
+            rest_pose: [1.9, -1.0, 1.2, 1.0, 0.0],
             gripper_open_rad: 0.9,
             faults: FaultConfig::default(),
         }

@@ -34,13 +34,16 @@ pub(crate) struct Evidence {
 
 struct Grounded {
     mask: GoalMask,
+    /// The whole place footprint (the mask's place region loses the pixels it shares with the
+    /// pick region; verification needs all of it).
+    footprint: BinaryMask,
     score: f32,
     object_id: Option<ObjectId>,
     label: String,
 }
 
 enum Reviewed {
-    Approved(GoalMask),
+    Approved(GoalMask, BinaryMask),
     Rejected(String),
 }
 
@@ -108,6 +111,7 @@ impl Run {
         let repaired = repair.is_some();
         let grounded = match repair {
             Some(r) => Grounded {
+                footprint: r.object_region.moved_to(r.place_point)?,
                 mask: GoalMask::compose(&r.object_region, r.place_point)?.with_meta(
                     Provenance::Repair,
                     1.0,
@@ -151,11 +155,11 @@ impl Run {
         // Review: nothing moves before the verdict.
         let t = Instant::now();
         let reviewed = self
-            .review(goal, grounded.mask, frame.clone(), attempt, &mut object_id)
+            .review(goal, grounded.mask, grounded.footprint, frame.clone(), attempt, &mut object_id)
             .await?;
         self.add_stage("review", t);
-        let mask = match reviewed {
-            Reviewed::Approved(m) => m,
+        let (mask, footprint) = match reviewed {
+            Reviewed::Approved(m, f) => (m, f),
             Reviewed::Rejected(feedback) => return Ok((Outcome::Rejected { feedback }, ev)),
         };
 
@@ -192,13 +196,13 @@ impl Run {
         let (outcome, region) = if executed.lost {
             (Outcome::TargetLost, None)
         } else {
-            self.verify(goal, attempt, &mask, object_id.as_ref())
+            self.verify(goal, attempt, &mask, &footprint, object_id.as_ref())
                 .await?
         };
         self.commit(Record::Tracking { on: false }).await?;
         self.add_stage("verify", t);
         if matches!(outcome, Outcome::Misplaced { .. } | Outcome::Dropped)
-            && let (Some(region), Some(place_point)) = (region, mask.centroid(MaskRole::Place))
+            && let (Some(region), Some(place_point)) = (region, footprint.centroid())
         {
             ev.repair = Some(RepairFrom {
                 object_region: region,
@@ -231,6 +235,7 @@ impl Run {
             frame.sequence,
         );
         Ok(Some(Grounded {
+            footprint: pick.mask.moved_to(place_point)?,
             mask,
             score: pick.score,
             object_id: pick.object_id.or_else(|| goal.pick.object_id.clone()),
@@ -371,6 +376,7 @@ impl Run {
         &mut self,
         goal: &SubGoal,
         mut mask: GoalMask,
+        mut footprint: BinaryMask,
         frame: Arc<Frame>,
         attempt: u32,
         object_id: &mut Option<ObjectId>,
@@ -408,7 +414,7 @@ impl Run {
             match verdict {
                 Verdict::Approve => {
                     self.approvals += 1;
-                    return Ok(Reviewed::Approved(mask));
+                    return Ok(Reviewed::Approved(mask, footprint));
                 }
                 Verdict::Reject { feedback } => {
                     self.rejections += 1;
@@ -440,7 +446,8 @@ impl Run {
                     .await?;
                     // A mask the human drew is their approval.
                     self.approvals += 1;
-                    return Ok(Reviewed::Approved(m));
+                    let drawn = m.place();
+                    return Ok(Reviewed::Approved(m, drawn));
                 }
                 Verdict::Correct(Correction::Points { pick, place }) => {
                     self.corrections += 1;
@@ -472,10 +479,11 @@ impl Run {
                         None => mask.pick(),
                     };
                     let target = place
-                        .or_else(|| mask.centroid(MaskRole::Place))
+                        .or_else(|| footprint.centroid())
                         .ok_or_else(|| {
                             Error::perception("the corrected mask has no place region")
                         })?;
+                    footprint = pick_region.moved_to(target)?;
                     mask = GoalMask::compose(&pick_region, target)?.with_meta(
                         Provenance::HumanEdit,
                         1.0,
@@ -615,6 +623,7 @@ impl Run {
         goal: &SubGoal,
         attempt: u32,
         approved: &GoalMask,
+        footprint: &BinaryMask,
         object_id: Option<&ObjectId>,
     ) -> Result<(Outcome, Option<BinaryMask>)> {
         let (frame, track) = self.perception.step().await?;
@@ -644,7 +653,7 @@ impl Run {
             return Ok((Outcome::TargetLost, None));
         };
         let cfg = &self.parts.config;
-        let place_iou = approved.iou(MaskRole::Place, &region)?;
+        let place_iou = footprint.iou(&region)?;
         let pick_iou = approved.iou(MaskRole::Pick, &region)?;
         let outcome = if place_iou >= cfg.place_iou {
             Outcome::Succeeded { iou: place_iou }

@@ -8,7 +8,10 @@ use crate::frame::Frame;
 use crate::joints::JointCommand;
 use crate::mask::GoalMask;
 use crate::memory::{DialogueTurn, Record, Speaker, TaskId};
-use crate::traits::{Arm, Camera, GroundQuery, Grounder, MemoryStore, Track, Tracker};
+use crate::traits::{
+    Approver, Arm, Camera, GroundQuery, Grounder, MemoryStore, PlanRequest, Planner, PolicyInput,
+    Proposal, Track, Tracker, VaPolicy, Verdict,
+};
 
 /// The `Arm` contract: connect is idempotent, out-of-range and over-step targets come back
 /// clamped, a wrong joint count is a safety-limit error, observe moves toward the target,
@@ -230,4 +233,127 @@ pub async fn memory_store(store: &dyn MemoryStore) {
             .is_empty(),
         "unknown task must be empty"
     );
+}
+
+/// The `VaPolicy` contract on one input (frame, joints, mask, arm): `reset` is idempotent, every
+/// command has one position per arm joint, no chunk is empty unless `done_hint` is set, the
+/// primitive finishes (`done_hint`) within `max_chunks` chunks when each chunk is reported
+/// executed, and after `reset` the primitive starts again. Returns the chunks of one primitive.
+pub async fn policy(
+    policy: &mut dyn VaPolicy,
+    input: &PolicyInput<'_>,
+    max_chunks: usize,
+) -> Vec<crate::joints::ActionChunk> {
+    let joints = input.arm.joints.len();
+    policy.reset().await.expect("reset");
+    policy.reset().await.expect("reset must be idempotent");
+    let mut chunks = Vec::new();
+    let mut executed = 0;
+    loop {
+        let chunk = policy
+            .act(&PolicyInput { executed, ..*input })
+            .await
+            .expect("act");
+        assert!(
+            !chunk.actions.is_empty() || chunk.done_hint,
+            "act returned an empty chunk without done_hint"
+        );
+        for (i, a) in chunk.actions.iter().enumerate() {
+            assert_eq!(
+                a.positions.len(),
+                joints,
+                "chunk {} action {i}: one position per arm joint",
+                chunks.len()
+            );
+            assert!(
+                a.positions.iter().all(|p| p.is_finite()),
+                "chunk {} action {i}: positions must be finite",
+                chunks.len()
+            );
+        }
+        executed = chunk.actions.len();
+        let done = chunk.done_hint;
+        chunks.push(chunk);
+        if done {
+            break;
+        }
+        assert!(
+            chunks.len() < max_chunks,
+            "no done_hint after {max_chunks} chunks with every action executed"
+        );
+    }
+    policy.reset().await.expect("reset after a primitive");
+    let again = policy
+        .act(&PolicyInput {
+            executed: 0,
+            ..*input
+        })
+        .await
+        .expect("act after reset");
+    assert_eq!(
+        again.actions.first().map(|a| &a.positions),
+        chunks[0].actions.first().map(|a| &a.positions),
+        "after reset the primitive must start from the beginning"
+    );
+    policy.reset().await.expect("reset");
+    chunks
+}
+
+/// The `Planner` contract: a plan for `req` has at least one step and names only objects in
+/// `req.objects`; an instruction it cannot carry out (`impossible`) is an `Unsupported` or
+/// `Perception` error, never an empty plan.
+pub async fn planner(planner: &dyn Planner, req: &PlanRequest, impossible: &str) {
+    let info = planner.info();
+    assert!(!info.kind.is_empty(), "BackendInfo::kind must not be empty");
+    let plan = planner.plan(req).await.expect("plan");
+    assert!(
+        !plan.steps.is_empty(),
+        "a plan for `{}` must have at least one step",
+        req.instruction
+    );
+    for s in &plan.steps {
+        if let Some(id) = &s.pick.object_id {
+            assert!(
+                req.objects.iter().any(|o| &o.id == id),
+                "step {} picks `{id}`, which is not in req.objects",
+                s.id
+            );
+        }
+    }
+    let bad = PlanRequest {
+        instruction: impossible.into(),
+        ..req.clone()
+    };
+    match planner.plan(&bad).await {
+        Ok(p) => panic!(
+            "`{impossible}` must be an error, got a plan of {} steps",
+            p.steps.len()
+        ),
+        Err(e) => assert!(
+            matches!(e.kind(), ErrorKind::Unsupported | ErrorKind::Perception),
+            "`{impossible}`: expected an unsupported or perception error, got {e}"
+        ),
+    }
+}
+
+/// The `Approver` contract on one proposal: `review` answers with a verdict (an approver that
+/// is not human must approve), and corrections have the proposal's size. Returns the verdict.
+pub async fn approver(approver: &dyn Approver, proposal: &Proposal) -> Verdict {
+    let info = approver.info();
+    assert!(!info.kind.is_empty(), "BackendInfo::kind must not be empty");
+    let v = approver.review(proposal).await.expect("review");
+    if !approver.is_human() {
+        assert!(
+            matches!(v, Verdict::Approve),
+            "an approver that is not human must approve, got {v:?}"
+        );
+    }
+    if let Verdict::Correct(crate::traits::Correction::Mask(m)) = &v {
+        assert_eq!(
+            m.size(),
+            proposal.mask.size(),
+            "a drawn mask must have the proposal's size"
+        );
+    }
+    v
 }

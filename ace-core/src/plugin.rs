@@ -1,0 +1,927 @@
+//! The plugin ABI: what a dynamic library exports so that `ace` can load its backends from
+//! `[plugins] libraries = [...]`.
+//!
+//! A plugin is a `cdylib` that calls [`export_plugin!`](crate::export_plugin) once:
+//!
+//! ```
+//! use ace_core::plugin::PluginRegistrar;
+//!
+//! fn register(r: &mut PluginRegistrar<'_>) -> ace_core::Result<()> {
+//!     // r.grounder("my-grounder", |cfg: MyConfig, _ctx| Ok(Box::new(MyGrounder::new(cfg))));
+//!     let _ = r;
+//!     Ok(())
+//! }
+//!
+//! ace_core::export_plugin!(register);
+//! ```
+//!
+//! The macro writes two exports, and the plugin author writes no `unsafe` code:
+//!
+//! 1. [`METADATA_SYMBOL`], a `#[repr(C)]` static [`PluginMetadata`]: the plugin ABI version
+//!    (first field, read before anything else), ace-core's version, the rustc version, the target
+//!    triple, ace-core's enabled features and the panic strategy, and a fingerprint of the sizes of
+//!    the types registration passes. Reading it runs no plugin code. The host compares every field
+//!    with its own ([`check`]) and refuses a mismatch before it calls anything.
+//! 2. [`REGISTER_SYMBOL`], an `extern "C"` function that fills a scratch registry the host
+//!    passes in. It catches panics (a panic never unwinds into the host); the host merges the
+//!    scratch registry into its own only when registration succeeded, so a failing plugin leaves
+//!    nothing behind.
+//!
+//! **The registration is Rust ABI behind a C entry point.** What crosses the boundary after the
+//! checks — the [`Registry`], `Box<dyn Grounder>`, futures, [`Frame`](crate::Frame)s — are Rust
+//! types with no stable layout, so host and plugin must be built by the same rustc, against the
+//! same ace-core with the same features, for the same target; the metadata checks exactly that.
+//! Every factory and backend a plugin registers through [`PluginRegistrar`] is wrapped so that a
+//! panic inside it becomes an [`ErrorKind::Unexpected`] error on the plugin's side of the
+//! boundary: each library links its own copy of `std`, and a panic unwinding from one copy into
+//! the other would abort the process.
+
+use std::ffi::{CStr, c_char};
+use std::future::Future;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::pin::Pin;
+use std::task::{Context, Poll};
+
+use async_trait::async_trait;
+use serde::de::DeserializeOwned;
+
+use crate::config::StackConfig;
+use crate::error::{Error, ErrorKind, Result};
+use crate::frame::Frame;
+use crate::joints::{ActionChunk, JointCommand, JointState};
+use crate::mask::GoalMask;
+use crate::memory::{ObjectRecord, Record, TaskId};
+use crate::registry::{BuildContext, Registry};
+use crate::traits::{
+    Approver, Arm, ArmInfo, BackendInfo, Camera, Candidate, GroundQuery, Grounder, MemoryStore,
+    Plan, PlanRequest, Planner, PolicyInput, Proposal, ReplanRequest, Track, Tracker, VaPolicy,
+    Verdict,
+};
+
+/// The version of this ABI: the layout of [`PluginMetadata`] and the signature of the
+/// registration entry point. Bumped on any change to either.
+pub const ABI_VERSION: u32 = 1;
+
+/// The exported name of the [`PluginMetadata`] static.
+pub const METADATA_SYMBOL: &str = "ACE_PLUGIN_METADATA";
+
+/// The exported name of the registration function, an [`RegisterFn`].
+pub const REGISTER_SYMBOL: &str = "ace_plugin_register";
+
+/// `extern "C" fn(*mut RawRegistrar) -> u32`: the registration entry point; returns a
+/// `STATUS_*` value.
+pub type RegisterFn = unsafe extern "C" fn(*mut RawRegistrar) -> u32;
+
+/// Registration succeeded.
+pub const STATUS_OK: u32 = 0;
+/// The plugin's register function returned an error (the message is in the registrar).
+pub const STATUS_ERROR: u32 = 1;
+/// The plugin's register function panicked (the message is in the registrar).
+pub const STATUS_PANIC: u32 = 2;
+/// The host passed a null registrar.
+pub const STATUS_NULL: u32 = 3;
+
+/// `rustc -V` of the compiler that built this copy of ace-core.
+pub const RUSTC_VERSION: &str = env!("ACE_RUSTC_VERSION");
+
+/// The target triple this copy of ace-core was built for.
+pub const TARGET: &str = env!("ACE_TARGET");
+
+/// ace-core's enabled cargo features and the panic strategy, space-separated and sorted, e.g.
+/// `"panic=unwind"` or `"panic=unwind testkit"`.
+pub const FEATURES: &str = features();
+
+/// Features in [`FEATURES`] that add items but change no type registration passes; the host
+/// ignores them when it compares (a host built for tests has `testkit`, a plugin need not).
+pub const ABI_NEUTRAL_FEATURES: &[&str] = &["testkit"];
+
+/// A fingerprint of the sizes and alignments of the types that cross the boundary (including
+/// those of ace-core's dependencies that appear in them, such as `toml::Table`), so a host and
+/// plugin that resolved different dependency versions or features are refused.
+pub const LAYOUT: u64 = layout();
+
+const fn features() -> &'static str {
+    if cfg!(panic = "unwind") {
+        if cfg!(feature = "testkit") {
+            "panic=unwind testkit"
+        } else {
+            "panic=unwind"
+        }
+    } else if cfg!(feature = "testkit") {
+        "panic=abort testkit"
+    } else {
+        "panic=abort"
+    }
+}
+
+const fn layout() -> u64 {
+    use std::mem::{align_of, size_of};
+    macro_rules! sizes {
+        ($($t:ty),* $(,)?) => { [$(size_of::<$t>() as u64 * 64 + align_of::<$t>() as u64),*] };
+    }
+    let parts = sizes![
+        Registry,
+        BuildContext,
+        crate::config::SlotConfig,
+        StackConfig,
+        Error,
+        Frame,
+        GoalMask,
+        crate::mask::BinaryMask,
+        JointState,
+        JointCommand,
+        ActionChunk,
+        PolicyInput<'static>,
+        ArmInfo,
+        BackendInfo,
+        GroundQuery,
+        Candidate,
+        ObjectRecord,
+        Record,
+        Plan,
+        PlanRequest,
+        ReplanRequest,
+        Proposal,
+        Verdict,
+        Track,
+        toml::Table,
+        toml::Value,
+        serde_json::Value,
+        tracing::Dispatch,
+        Box<dyn Grounder>,
+        RawRegistrar,
+    ];
+    // FNV-1a over the numbers.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut i = 0;
+    while i < parts.len() {
+        h ^= parts[i];
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        i += 1;
+    }
+    h
+}
+
+/// Concatenates `s` and a NUL at compile time (for the metadata's C strings).
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __plugin_cstr {
+    ($s:expr) => {
+        concat!($s, "\0").as_ptr().cast::<::std::ffi::c_char>()
+    };
+}
+
+// NUL-terminated copies of the build facts, for the metadata static.
+const VERSION_C: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
+const RUSTC_C: &str = concat!(env!("ACE_RUSTC_VERSION"), "\0");
+const TARGET_C: &str = concat!(env!("ACE_TARGET"), "\0");
+const FEATURES_C: &str = if cfg!(panic = "unwind") {
+    if cfg!(feature = "testkit") {
+        "panic=unwind testkit\0"
+    } else {
+        "panic=unwind\0"
+    }
+} else if cfg!(feature = "testkit") {
+    "panic=abort testkit\0"
+} else {
+    "panic=abort\0"
+};
+
+/// What a plugin says about itself, exported as the C static [`METADATA_SYMBOL`].
+///
+/// `abi_version` is the first field and keeps its place in every ABI version, so a host can read
+/// it from any plugin; the rest is read only when it matches [`ABI_VERSION`]. Strings are
+/// NUL-terminated UTF-8 with static lifetime.
+#[repr(C)]
+#[derive(Debug)]
+pub struct PluginMetadata {
+    /// [`ABI_VERSION`] of the ace-core the plugin was built against.
+    pub abi_version: u32,
+    /// [`LAYOUT`] of that ace-core.
+    pub layout: u64,
+    /// `ace_core::VERSION`.
+    pub ace_core_version: *const c_char,
+    /// [`RUSTC_VERSION`].
+    pub rustc_version: *const c_char,
+    /// [`TARGET`].
+    pub target: *const c_char,
+    /// [`FEATURES`].
+    pub features: *const c_char,
+    /// The plugin's package name.
+    pub name: *const c_char,
+    /// The plugin's package version.
+    pub version: *const c_char,
+}
+
+// SAFETY: the pointers point at immutable NUL-terminated string literals with static lifetime.
+unsafe impl Sync for PluginMetadata {}
+
+impl PluginMetadata {
+    /// The metadata of a plugin built against this ace-core; `name` and `version` must end in a
+    /// NUL (the [`export_plugin!`](crate::export_plugin) macro passes the package's).
+    pub const fn current(name: &'static str, version: &'static str) -> Self {
+        assert!(
+            !name.is_empty() && name.as_bytes()[name.len() - 1] == 0,
+            "name must end in NUL"
+        );
+        assert!(
+            !version.is_empty() && version.as_bytes()[version.len() - 1] == 0,
+            "version must end in NUL"
+        );
+        PluginMetadata {
+            abi_version: ABI_VERSION,
+            layout: LAYOUT,
+            ace_core_version: VERSION_C.as_ptr().cast(),
+            rustc_version: RUSTC_C.as_ptr().cast(),
+            target: TARGET_C.as_ptr().cast(),
+            features: FEATURES_C.as_ptr().cast(),
+            name: name.as_ptr().cast(),
+            version: version.as_ptr().cast(),
+        }
+    }
+
+    /// Copies the strings out.
+    ///
+    /// # Safety
+    /// Every pointer must be null or point at a NUL-terminated string that lives as long as the
+    /// call (true for metadata written by [`PluginMetadata::current`]).
+    pub unsafe fn decode(&self) -> PluginInfo {
+        let s = |p: *const c_char| {
+            if p.is_null() {
+                String::new()
+            } else {
+                // SAFETY: the caller promises a NUL-terminated string.
+                unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+            }
+        };
+        PluginInfo {
+            abi_version: self.abi_version,
+            layout: self.layout,
+            ace_core_version: s(self.ace_core_version),
+            rustc_version: s(self.rustc_version),
+            target: s(self.target),
+            features: s(self.features),
+            name: s(self.name),
+            version: s(self.version),
+        }
+    }
+}
+
+/// [`PluginMetadata`] as owned Rust values.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PluginInfo {
+    /// The plugin ABI version.
+    pub abi_version: u32,
+    /// The layout fingerprint.
+    pub layout: u64,
+    /// ace-core's version.
+    pub ace_core_version: String,
+    /// rustc's version.
+    pub rustc_version: String,
+    /// The target triple.
+    pub target: String,
+    /// ace-core's features and the panic strategy.
+    pub features: String,
+    /// The plugin's name.
+    pub name: String,
+    /// The plugin's version.
+    pub version: String,
+}
+
+impl PluginInfo {
+    /// What this host (this copy of ace-core) would write.
+    pub fn host() -> Self {
+        PluginInfo {
+            abi_version: ABI_VERSION,
+            layout: LAYOUT,
+            ace_core_version: crate::VERSION.into(),
+            rustc_version: RUSTC_VERSION.into(),
+            target: TARGET.into(),
+            features: FEATURES.into(),
+            name: "ace".into(),
+            version: crate::VERSION.into(),
+        }
+    }
+}
+
+fn abi_features(s: &str) -> Vec<&str> {
+    let mut v: Vec<&str> = s
+        .split_whitespace()
+        .filter(|f| !ABI_NEUTRAL_FEATURES.contains(f))
+        .collect();
+    v.sort_unstable();
+    v
+}
+
+/// Whether a plugin's metadata matches this host; the error names every field that differs,
+/// with both values, and says how to fix it.
+pub fn check(plugin: &PluginInfo) -> Result<()> {
+    let host = PluginInfo::host();
+    if plugin.abi_version != host.abi_version {
+        return Err(Error::config(format!(
+            "plugin ABI version {} but this ace speaks {}; rebuild the plugin against this ace-core",
+            plugin.abi_version, host.abi_version
+        )));
+    }
+    let mut diffs = Vec::new();
+    if plugin.ace_core_version != host.ace_core_version {
+        diffs.push(format!(
+            "ace-core {} (plugin) vs {} (host)",
+            plugin.ace_core_version, host.ace_core_version
+        ));
+    }
+    if plugin.rustc_version != host.rustc_version {
+        diffs.push(format!(
+            "compiler `{}` (plugin) vs `{}` (host)",
+            plugin.rustc_version, host.rustc_version
+        ));
+    }
+    if plugin.target != host.target {
+        diffs.push(format!(
+            "target {} (plugin) vs {} (host)",
+            plugin.target, host.target
+        ));
+    }
+    if abi_features(&plugin.features) != abi_features(&host.features) {
+        diffs.push(format!(
+            "features `{}` (plugin) vs `{}` (host)",
+            plugin.features, host.features
+        ));
+    }
+    if diffs.is_empty() && plugin.layout != host.layout {
+        diffs.push(format!(
+            "type layouts differ (fingerprint {:016x} vs {:016x}): the two builds resolved \
+             different versions or features of ace-core's dependencies; use the host's Cargo.lock",
+            plugin.layout, host.layout
+        ));
+    }
+    if diffs.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::config(format!(
+            "plugin `{}` {} was built differently from this ace: {}; rebuild it with the same \
+             toolchain against the same ace-core",
+            plugin.name,
+            plugin.version,
+            diffs.join("; ")
+        )))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Registration
+
+/// What the host hands the registration entry point: a scratch registry to fill, its log
+/// dispatcher, and room for an error message. Built and read by the host; plugins see it only
+/// through [`PluginRegistrar`].
+pub struct RawRegistrar {
+    registry: Registry,
+    dispatch: tracing::Dispatch,
+    message: Option<String>,
+}
+
+impl std::fmt::Debug for RawRegistrar {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RawRegistrar")
+            .field("registry", &self.registry)
+            .field("message", &self.message)
+            .finish()
+    }
+}
+
+impl RawRegistrar {
+    /// An empty scratch registry; the plugin's log events go to `dispatch`.
+    pub fn new(dispatch: tracing::Dispatch) -> Self {
+        RawRegistrar {
+            registry: Registry::empty(),
+            dispatch,
+            message: None,
+        }
+    }
+
+    /// The error or panic message the plugin left, if any.
+    pub fn message(&self) -> Option<&str> {
+        self.message.as_deref()
+    }
+
+    /// The registry the plugin filled.
+    pub fn into_registry(self) -> Registry {
+        self.registry
+    }
+}
+
+/// Runs a plugin's register function inside `catch_unwind`; what the macro's export calls.
+///
+/// # Safety
+/// `raw` must be null or point at a live [`RawRegistrar`] built by the same ace-core (checked
+/// through the metadata before the host calls this).
+#[doc(hidden)]
+pub unsafe fn __register(
+    raw: *mut RawRegistrar,
+    register: fn(&mut PluginRegistrar<'_>) -> Result<()>,
+) -> u32 {
+    if raw.is_null() {
+        return STATUS_NULL;
+    }
+    // SAFETY: the caller promises a live, exclusive RawRegistrar.
+    let raw = unsafe { &mut *raw };
+    let dispatch = raw.dispatch.clone();
+    let outcome = catch_unwind(AssertUnwindSafe(|| {
+        // Best effort: hand the host's subscriber to this library's copy of `tracing` (the
+        // plugin's events do not reach the host's log yet; see docs/custom-backends.md).
+        let _ = tracing::dispatcher::set_global_default(dispatch);
+        let mut r = PluginRegistrar {
+            registry: &mut raw.registry,
+        };
+        register(&mut r)
+    }));
+    match outcome {
+        Ok(Ok(())) => STATUS_OK,
+        Ok(Err(e)) => {
+            raw.message = Some(e.to_string());
+            STATUS_ERROR
+        }
+        Err(payload) => {
+            raw.message = Some(panic_message(payload.as_ref()));
+            STATUS_PANIC
+        }
+    }
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "a panic with a non-string payload".into()
+    }
+}
+
+fn panicked(kind: &str, op: &'static str, payload: &(dyn std::any::Any + Send)) -> Error {
+    Error::new(
+        ErrorKind::Unexpected,
+        format!(
+            "plugin backend `{kind}` panicked in {op}: {}",
+            panic_message(payload)
+        ),
+    )
+    .with_operation(op)
+}
+
+/// Writes a plugin's two exports (see the [module docs](crate::plugin)):
+/// `ace_core::export_plugin!(register);` where `register` is a
+/// `fn(&mut PluginRegistrar<'_>) -> ace_core::Result<()>`.
+#[macro_export]
+macro_rules! export_plugin {
+    ($register:path) => {
+        /// This plugin's metadata, read by the host before anything else.
+        #[unsafe(no_mangle)]
+        pub static ACE_PLUGIN_METADATA: $crate::plugin::PluginMetadata =
+            $crate::plugin::PluginMetadata::current(
+                concat!(env!("CARGO_PKG_NAME"), "\0"),
+                concat!(env!("CARGO_PKG_VERSION"), "\0"),
+            );
+
+        /// This plugin's registration entry point; catches panics.
+        ///
+        /// # Safety
+        /// Called by the host with a registrar of the same ace-core, after the metadata check.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn ace_plugin_register(
+            raw: *mut $crate::plugin::RawRegistrar,
+        ) -> u32 {
+            const _: $crate::plugin::RegisterFn = ace_plugin_register;
+            // SAFETY: forwarded from the host's promise.
+            unsafe { $crate::plugin::__register(raw, $register) }
+        }
+    };
+}
+
+/// The registry as a plugin sees it: the same typed factories as [`Registry`], each wrapped so
+/// that a panic in the factory or in the backend it builds becomes an error on the plugin's side
+/// of the boundary.
+pub struct PluginRegistrar<'a> {
+    registry: &'a mut Registry,
+}
+
+impl std::fmt::Debug for PluginRegistrar<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.registry.fmt(f)
+    }
+}
+
+/// A future that turns a panic while polling into `Err(payload)`.
+struct CatchUnwind<F>(Pin<Box<F>>);
+
+impl<F: Future> Future for CatchUnwind<F> {
+    type Output = std::thread::Result<F::Output>;
+    fn poll(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Self::Output> {
+        let inner = self.0.as_mut();
+        match catch_unwind(AssertUnwindSafe(move || inner.poll(cx))) {
+            Ok(Poll::Pending) => Poll::Pending,
+            Ok(Poll::Ready(v)) => Poll::Ready(Ok(v)),
+            Err(p) => Poll::Ready(Err(p)),
+        }
+    }
+}
+
+async fn guard<T>(kind: &str, op: &'static str, fut: impl Future<Output = Result<T>>) -> Result<T> {
+    match CatchUnwind(Box::pin(fut)).await {
+        Ok(r) => r,
+        Err(p) => Err(panicked(kind, op, p.as_ref())),
+    }
+}
+
+/// A plugin's backend, with its constant info cached at build time and every call guarded.
+struct Guarded<T: ?Sized> {
+    inner: Option<Box<T>>,
+    kind: String,
+}
+
+impl<T: ?Sized> Guarded<T> {
+    fn get(&self) -> &T {
+        self.inner.as_deref().expect("present until drop")
+    }
+    fn get_mut(&mut self) -> &mut T {
+        self.inner.as_deref_mut().expect("present until drop")
+    }
+}
+
+impl<T: ?Sized> Drop for Guarded<T> {
+    fn drop(&mut self) {
+        let inner = self.inner.take();
+        if catch_unwind(AssertUnwindSafe(move || drop(inner))).is_err() {
+            tracing::error!(kind = %self.kind, "a plugin backend panicked while being dropped");
+        }
+    }
+}
+
+struct GuardedPlanner(Guarded<dyn Planner>, BackendInfo);
+struct GuardedGrounder(Guarded<dyn Grounder>, BackendInfo);
+struct GuardedTracker(Guarded<dyn Tracker>, BackendInfo);
+struct GuardedPolicy(Guarded<dyn VaPolicy>, BackendInfo);
+struct GuardedArm(Guarded<dyn Arm>, ArmInfo);
+struct GuardedCamera(Guarded<dyn Camera>, BackendInfo);
+struct GuardedApprover(Guarded<dyn Approver>, BackendInfo, bool);
+struct GuardedMemory(Guarded<dyn MemoryStore>, BackendInfo);
+
+#[async_trait]
+impl Planner for GuardedPlanner {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    async fn plan(&self, req: &PlanRequest) -> Result<Plan> {
+        guard(&self.0.kind, "Planner::plan", self.0.get().plan(req)).await
+    }
+    async fn replan(&self, req: &ReplanRequest) -> Result<Plan> {
+        guard(&self.0.kind, "Planner::replan", self.0.get().replan(req)).await
+    }
+}
+
+#[async_trait]
+impl Grounder for GuardedGrounder {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    async fn segment(&self, frame: &Frame, query: &GroundQuery) -> Result<Vec<Candidate>> {
+        guard(
+            &self.0.kind,
+            "Grounder::segment",
+            self.0.get().segment(frame, query),
+        )
+        .await
+    }
+    async fn survey(&self, frame: &Frame) -> Result<Vec<ObjectRecord>> {
+        guard(&self.0.kind, "Grounder::survey", self.0.get().survey(frame)).await
+    }
+}
+
+#[async_trait]
+impl Tracker for GuardedTracker {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    async fn start(&mut self, frame: &Frame, mask: &GoalMask) -> Result<()> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Tracker::start", self.0.get_mut().start(frame, mask)).await
+    }
+    async fn step(&mut self, frame: &Frame) -> Result<Track> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Tracker::step", self.0.get_mut().step(frame)).await
+    }
+}
+
+#[async_trait]
+impl VaPolicy for GuardedPolicy {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    async fn reset(&mut self) -> Result<()> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "VaPolicy::reset", self.0.get_mut().reset()).await
+    }
+    async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "VaPolicy::act", self.0.get_mut().act(input)).await
+    }
+}
+
+#[async_trait]
+impl Arm for GuardedArm {
+    fn info(&self) -> ArmInfo {
+        self.1.clone()
+    }
+    async fn connect(&mut self) -> Result<()> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Arm::connect", self.0.get_mut().connect()).await
+    }
+    async fn observe(&mut self) -> Result<JointState> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Arm::observe", self.0.get_mut().observe()).await
+    }
+    async fn send(&mut self, cmd: &JointCommand) -> Result<JointCommand> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Arm::send", self.0.get_mut().send(cmd)).await
+    }
+    async fn stop(&mut self) -> Result<()> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Arm::stop", self.0.get_mut().stop()).await
+    }
+}
+
+#[async_trait]
+impl Camera for GuardedCamera {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    async fn capture(&mut self) -> Result<Frame> {
+        let kind = self.0.kind.clone();
+        guard(&kind, "Camera::capture", self.0.get_mut().capture()).await
+    }
+}
+
+#[async_trait]
+impl Approver for GuardedApprover {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    fn is_human(&self) -> bool {
+        self.2
+    }
+    async fn review(&self, proposal: &Proposal) -> Result<Verdict> {
+        guard(
+            &self.0.kind,
+            "Approver::review",
+            self.0.get().review(proposal),
+        )
+        .await
+    }
+}
+
+#[async_trait]
+impl MemoryStore for GuardedMemory {
+    fn info(&self) -> BackendInfo {
+        self.1.clone()
+    }
+    async fn append(&self, task: &TaskId, record: &Record) -> Result<()> {
+        guard(
+            &self.0.kind,
+            "MemoryStore::append",
+            self.0.get().append(task, record),
+        )
+        .await
+    }
+    async fn load(&self, task: &TaskId) -> Result<Vec<Record>> {
+        guard(&self.0.kind, "MemoryStore::load", self.0.get().load(task)).await
+    }
+    async fn put_artifact(
+        &self,
+        task: &TaskId,
+        name: &str,
+        bytes: &[u8],
+    ) -> Result<Option<String>> {
+        guard(
+            &self.0.kind,
+            "MemoryStore::put_artifact",
+            self.0.get().put_artifact(task, name, bytes),
+        )
+        .await
+    }
+}
+
+/// Runs `f` inside `catch_unwind`, a panic becoming an error naming `kind` and `op`.
+fn sync_guard<T>(kind: &str, op: &'static str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(p) => Err(panicked(kind, op, p.as_ref())),
+    }
+}
+
+macro_rules! registrar_methods {
+    ($($method:ident, $tr:ident, |$b:ident, $k:ident| $make:expr;)*) => {
+        impl PluginRegistrar<'_> {
+            $(
+                #[doc = concat!("Registers a `", stringify!($tr), "` factory under `kind`, like [`Registry::", stringify!($method), "`]; the factory and the backend it builds are guarded against panics.")]
+                pub fn $method<C, F>(&mut self, kind: &str, factory: F) -> &mut Self
+                where
+                    C: DeserializeOwned + 'static,
+                    F: Fn(C, &BuildContext) -> Result<Box<dyn $tr>> + Send + Sync + 'static,
+                {
+                    let kind_owned = kind.to_string();
+                    self.registry.$method(kind, move |cfg: C, ctx: &BuildContext| {
+                        let $k = kind_owned.clone();
+                        sync_guard(&kind_owned, concat!("the ", stringify!($tr), " factory"), || {
+                            let $b = factory(cfg, ctx)?;
+                            let out: Box<dyn $tr> = Box::new($make);
+                            Ok(out)
+                        })
+                    });
+                    self
+                }
+            )*
+        }
+    };
+}
+
+registrar_methods! {
+    planner, Planner, |b, k| {
+        let info = b.info();
+        GuardedPlanner(Guarded { inner: Some(b), kind: k }, info)
+    };
+    grounder, Grounder, |b, k| {
+        let info = b.info();
+        GuardedGrounder(Guarded { inner: Some(b), kind: k }, info)
+    };
+    tracker, Tracker, |b, k| {
+        let info = b.info();
+        GuardedTracker(Guarded { inner: Some(b), kind: k }, info)
+    };
+    policy, VaPolicy, |b, k| {
+        let info = b.info();
+        GuardedPolicy(Guarded { inner: Some(b), kind: k }, info)
+    };
+    arm, Arm, |b, k| {
+        let info = b.info();
+        GuardedArm(Guarded { inner: Some(b), kind: k }, info)
+    };
+    camera, Camera, |b, k| {
+        let info = b.info();
+        GuardedCamera(Guarded { inner: Some(b), kind: k }, info)
+    };
+    approver, Approver, |b, k| {
+        let (info, human) = (b.info(), b.is_human());
+        GuardedApprover(Guarded { inner: Some(b), kind: k }, info, human)
+    };
+    memory, MemoryStore, |b, k| {
+        let info = b.info();
+        GuardedMemory(Guarded { inner: Some(b), kind: k }, info)
+    };
+}
+
+impl PluginRegistrar<'_> {
+    /// Adds a cross-slot rule, like [`Registry::rule`]; a panic in it becomes an error.
+    pub fn rule(
+        &mut self,
+        rule: impl Fn(&StackConfig) -> Result<()> + Send + Sync + 'static,
+    ) -> &mut Self {
+        self.registry
+            .rule(move |cfg| sync_guard("plugin rule", "a plugin's stack rule", || rule(cfg)));
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn host_metadata_passes_its_own_check() {
+        let m = PluginMetadata::current("p\0", "1.0\0");
+        // SAFETY: written by `current`.
+        let info = unsafe { m.decode() };
+        assert_eq!(info.name, "p");
+        assert_eq!(info.ace_core_version, crate::VERSION);
+        check(&info).unwrap();
+    }
+
+    #[test]
+    fn mismatches_are_named() {
+        let host = PluginInfo::host();
+        let e = check(&PluginInfo {
+            abi_version: 99,
+            ..host.clone()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("ABI version 99"), "{e}");
+        let e = check(&PluginInfo {
+            ace_core_version: "9.9.9".into(),
+            rustc_version: "rustc 0.1".into(),
+            ..host.clone()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("ace-core 9.9.9 (plugin)") && e.contains("rustc 0.1"),
+            "{e}"
+        );
+        let e = check(&PluginInfo {
+            features: "panic=abort".into(),
+            ..host.clone()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("features"), "{e}");
+        // testkit changes no type that crosses.
+        check(&PluginInfo {
+            features: "testkit panic=unwind".into(),
+            ..host.clone()
+        })
+        .unwrap();
+        let e = check(&PluginInfo {
+            layout: host.layout ^ 1,
+            ..host
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("layouts differ"), "{e}");
+    }
+
+    fn reg_ok(r: &mut PluginRegistrar<'_>) -> Result<()> {
+        r.approver("p-auto", |_: crate::registry::NoKeys, _| {
+            Ok(Box::new(crate::approve::AutoApprover))
+        });
+        Ok(())
+    }
+
+    fn reg_panics(r: &mut PluginRegistrar<'_>) -> Result<()> {
+        reg_ok(r)?;
+        panic!("boom in registration")
+    }
+
+    #[test]
+    fn register_catches_panics_and_reports() {
+        let mut raw = RawRegistrar::new(tracing::Dispatch::none());
+        // SAFETY: a live registrar.
+        assert_eq!(unsafe { __register(&mut raw, reg_ok) }, STATUS_OK);
+        assert_eq!(
+            raw.into_registry().kinds(crate::Slot::Approval),
+            vec!["p-auto".to_string()]
+        );
+        let mut raw = RawRegistrar::new(tracing::Dispatch::none());
+        // SAFETY: a live registrar.
+        assert_eq!(unsafe { __register(&mut raw, reg_panics) }, STATUS_PANIC);
+        assert_eq!(raw.message(), Some("boom in registration"));
+        // SAFETY: null is allowed.
+        assert_eq!(
+            unsafe { __register(std::ptr::null_mut(), reg_ok) },
+            STATUS_NULL
+        );
+    }
+
+    struct Bomb;
+    #[async_trait]
+    impl Grounder for Bomb {
+        fn info(&self) -> BackendInfo {
+            BackendInfo::new("bomb", "panics", [])
+        }
+        async fn segment(&self, _: &Frame, _: &GroundQuery) -> Result<Vec<Candidate>> {
+            panic!("segment exploded")
+        }
+    }
+
+    #[tokio::test]
+    async fn backend_panics_become_errors() {
+        let mut raw = RawRegistrar::new(tracing::Dispatch::none());
+        fn reg(r: &mut PluginRegistrar<'_>) -> Result<()> {
+            r.grounder("bomb", |_: crate::registry::NoKeys, _| Ok(Box::new(Bomb)));
+            r.grounder("bad-factory", |_: crate::registry::NoKeys, _| {
+                panic!("factory exploded")
+            });
+            Ok(())
+        }
+        // SAFETY: a live registrar.
+        assert_eq!(unsafe { __register(&mut raw, reg) }, STATUS_OK);
+        let reg = raw.into_registry();
+        let ctx = BuildContext::new(".", 0);
+        let cfg = crate::config::SlotConfig::new(crate::Slot::Grounder, "bomb", toml::Table::new());
+        let g = reg.build_grounder(&cfg, &ctx).unwrap();
+        assert_eq!(g.info().kind, "bomb");
+        let mut cam = crate::testkit::FakeCamera::new(crate::testkit::FakeWorld::number_cubes());
+        let frame = cam.capture().await.unwrap();
+        let e = g
+            .segment(&frame, &GroundQuery::default())
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Unexpected);
+        assert!(e.to_string().contains("segment exploded"), "{e}");
+        let cfg = crate::config::SlotConfig::new(
+            crate::Slot::Grounder,
+            "bad-factory",
+            toml::Table::new(),
+        );
+        let e = reg.build_grounder(&cfg, &ctx).err().unwrap();
+        assert!(e.to_string().contains("factory exploded"), "{e}");
+    }
+}
