@@ -124,7 +124,11 @@ const MAX_STEP: f64 = 0.2;
 const ITERATIONS: usize = 200;
 
 fn tool(t: &IkTarget) -> Point3<f64> {
-    Point3::new(GRASP_CENTER[0] + t.tool_offset, GRASP_CENTER[1], GRASP_CENTER[2])
+    Point3::new(
+        GRASP_CENTER[0] + t.tool_offset,
+        GRASP_CENTER[1],
+        GRASP_CENTER[2],
+    )
 }
 
 fn residual(q: &[f64; ARM_JOINTS], t: &IkTarget) -> Vec<f64> {

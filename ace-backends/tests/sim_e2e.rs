@@ -1,11 +1,19 @@
 //! The embedded default stack end to end in MuJoCo: the paper's two tasks on several seeds,
 //! and recovery from injected faults, noisy grounding and human feedback.
-#![cfg(all(feature = "mujoco", feature = "sim-oracle", feature = "mask-ik", feature = "rules"))]
+#![cfg(all(
+    feature = "mujoco",
+    feature = "sim-oracle",
+    feature = "mask-ik",
+    feature = "rules"
+))]
 
 use ace_backends::sim::{SimTruth, sim_world};
 use ace_backends::sim_oracle::names::canonical_zone;
 use ace_core::testkit::ScriptedApprover;
-use ace_core::{BuildContext, Decision, Engine, Event, EventKind, Registry, RunSummary, Slot, StackConfig, TaskId, Verdict};
+use ace_core::{
+    BuildContext, Decision, Engine, Event, EventKind, Registry, RunSummary, Slot, StackConfig,
+    TaskId, Verdict,
+};
 
 fn config(name: &str) -> StackConfig {
     let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -23,7 +31,11 @@ fn set(cfg: &mut StackConfig, slot: Slot, key: &str, value: toml::Value) {
     let last = parts.pop().unwrap();
     let mut t = &mut keys;
     for p in parts {
-        t = t.entry(p).or_insert(toml::Value::Table(toml::Table::new())).as_table_mut().unwrap();
+        t = t
+            .entry(p)
+            .or_insert(toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .unwrap();
     }
     t.insert(last.into(), value);
     cfg.set_slot(slot, kind, keys);
@@ -35,7 +47,12 @@ struct Run {
     truth: SimTruth,
 }
 
-async fn run(cfg: &StackConfig, instruction: &str, seed: u64, approver: Option<ScriptedApprover>) -> Run {
+async fn run(
+    cfg: &StackConfig,
+    instruction: &str,
+    seed: u64,
+    approver: Option<ScriptedApprover>,
+) -> Run {
     let mut r = Registry::new();
     ace_backends::register_builtin(&mut r);
     let ctx = BuildContext::new(cfg.base_dir.clone(), seed);
@@ -51,16 +68,31 @@ async fn run(cfg: &StackConfig, instruction: &str, seed: u64, approver: Option<S
     while let Ok(e) = rx.try_recv() {
         events.push(e);
     }
-    Run { summary, events, truth: world.truth().await.unwrap() }
+    Run {
+        summary,
+        events,
+        truth: world.truth().await.unwrap(),
+    }
 }
 
 fn symbol_in(truth: &SimTruth, zone: &str) -> Vec<String> {
-    let z = truth.zones.iter().find(|z| canonical_zone(&z.name) == canonical_zone(zone)).unwrap();
-    truth.objects.iter().filter(|o| !o.held && z.contains(o.position)).map(|o| o.symbol.clone()).collect()
+    let z = truth
+        .zones
+        .iter()
+        .find(|z| canonical_zone(&z.name) == canonical_zone(zone))
+        .unwrap();
+    truth
+        .objects
+        .iter()
+        .filter(|o| !o.held && z.contains(o.position))
+        .map(|o| o.symbol.clone())
+        .collect()
 }
 
 fn equation(truth: &SimTruth) -> Option<i64> {
-    let s: Vec<Vec<String>> = (1..=3).map(|k| symbol_in(truth, &format!("slot {k}"))).collect();
+    let s: Vec<Vec<String>> = (1..=3)
+        .map(|k| symbol_in(truth, &format!("slot {k}")))
+        .collect();
     let (a, op, b) = (s[0].first()?, s[1].first()?, s[2].first()?);
     let (a, b): (i64, i64) = (a.parse().ok()?, b.parse().ok()?);
     match op.as_str() {
@@ -71,30 +103,53 @@ fn equation(truth: &SimTruth) -> Option<i64> {
 }
 
 fn decisions(r: &Run) -> Vec<Decision> {
-    r.events.iter().filter_map(|e| match &e.kind {
-        EventKind::Decided { decision, .. } => Some(decision.clone()),
-        _ => None,
-    }).collect()
+    r.events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Decided { decision, .. } => Some(decision.clone()),
+            _ => None,
+        })
+        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn formula_assembly_on_three_seeds() {
     for seed in [1, 2, 3] {
-        let r = run(&config("sim-formula.toml"), "make an equation that equals 7", seed, None).await;
+        let r = run(
+            &config("sim-formula.toml"),
+            "make an equation that equals 7",
+            seed,
+            None,
+        )
+        .await;
         assert!(r.summary.success(), "seed {seed}: {:?}", r.summary.status);
-        assert_eq!(equation(&r.truth), Some(7), "seed {seed}: the slots do not read as 7");
+        assert_eq!(
+            equation(&r.truth),
+            Some(7),
+            "seed {seed}: the slots do not read as 7"
+        );
     }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn constraint_retrieval_on_three_seeds() {
     for seed in [1, 2, 3] {
-        let r = run(&config("sim-retrieval.toml"), "put the cubes smaller than 4 on the left and the others on the right", seed, None).await;
+        let r = run(
+            &config("sim-retrieval.toml"),
+            "put the cubes smaller than 4 on the left and the others on the right",
+            seed,
+            None,
+        )
+        .await;
         assert!(r.summary.success(), "seed {seed}: {:?}", r.summary.status);
         for o in r.truth.objects.iter() {
             let v: i64 = o.symbol.parse().unwrap();
             let side = if v < 4 { "left area" } else { "right area" };
-            assert!(symbol_in(&r.truth, side).contains(&o.symbol), "seed {seed}: {} is not in the {side}", o.symbol);
+            assert!(
+                symbol_in(&r.truth, side).contains(&o.symbol),
+                "seed {seed}: {} is not in the {side}",
+                o.symbol
+            );
         }
     }
 }
@@ -102,10 +157,19 @@ async fn constraint_retrieval_on_three_seeds() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_grasp_that_slips_is_retried_and_the_task_succeeds() {
     let mut cfg = config("sim-formula.toml");
-    set(&mut cfg, Slot::Arm, "faults.slip_after_ticks", toml::Value::Integer(30));
+    set(
+        &mut cfg,
+        Slot::Arm,
+        "faults.slip_after_ticks",
+        toml::Value::Integer(30),
+    );
     let r = run(&cfg, "make an equation that equals 7", 1, None).await;
     let d = decisions(&r);
-    assert!(d.iter().any(|d| matches!(d, Decision::Retry | Decision::RepairMask)), "{d:?}");
+    assert!(
+        d.iter()
+            .any(|d| matches!(d, Decision::Retry | Decision::RepairMask)),
+        "{d:?}"
+    );
     assert!(r.summary.success(), "{:?}", r.summary.status);
     assert_eq!(equation(&r.truth), Some(7));
 }
@@ -113,11 +177,19 @@ async fn a_grasp_that_slips_is_retried_and_the_task_succeeds() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_object_nudged_after_placing_gets_its_mask_repaired() {
     let mut cfg = config("sim-formula.toml");
-    set(&mut cfg, Slot::Arm, "faults.nudge_after_release", toml::Value::Integer(1));
+    set(
+        &mut cfg,
+        Slot::Arm,
+        "faults.nudge_after_release",
+        toml::Value::Integer(1),
+    );
     let r = run(&cfg, "make an equation that equals 7", 2, None).await;
     let d = decisions(&r);
     assert!(d.contains(&Decision::RepairMask), "{d:?}");
-    let repaired = r.events.iter().any(|e| matches!(e.kind, EventKind::Grounded { repaired: true, .. }));
+    let repaired = r
+        .events
+        .iter()
+        .any(|e| matches!(e.kind, EventKind::Grounded { repaired: true, .. }));
     assert!(repaired, "the next grounding was not a repair");
     assert!(r.summary.success(), "{:?}", r.summary.status);
 }
@@ -126,9 +198,18 @@ async fn an_object_nudged_after_placing_gets_its_mask_repaired() {
 async fn the_oracle_corrects_noisy_masks_before_anything_moves() {
     let mut cfg = config("sim-formula.toml");
     cfg.set_slot(Slot::Approval, "oracle", toml::Table::new());
-    set(&mut cfg, Slot::Grounder, "noise.wrong_object_rate", toml::Value::Float(0.6));
+    set(
+        &mut cfg,
+        Slot::Grounder,
+        "noise.wrong_object_rate",
+        toml::Value::Float(0.6),
+    );
     let r = run(&cfg, "make an equation that equals 7", 4, None).await;
-    assert!(r.summary.corrections >= 1, "the noisy grounder never erred on this seed: {:?}", r.summary);
+    assert!(
+        r.summary.corrections >= 1,
+        "the noisy grounder never erred on this seed: {:?}",
+        r.summary
+    );
     // Every execution went for the object its step meant: wrong masks were caught first.
     let mut current = None;
     for e in &r.events {
@@ -141,7 +222,10 @@ async fn the_oracle_corrects_noisy_masks_before_anything_moves() {
                     _ => None,
                 });
                 let _ = planned;
-                assert!(object_id.is_some(), "{step}: executed without an identified object");
+                assert!(
+                    object_id.is_some(),
+                    "{step}: executed without an identified object"
+                );
             }
             _ => {}
         }
@@ -153,13 +237,28 @@ async fn the_oracle_corrects_noisy_masks_before_anything_moves() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_rejection_with_feedback_changes_the_plan() {
     let cfg = config("sim-formula.toml");
-    let approver = ScriptedApprover::new(None, [Verdict::Reject { feedback: "no, use the 5 instead".into() }]);
+    let approver = ScriptedApprover::new(
+        None,
+        [Verdict::Reject {
+            feedback: "no, use the 5 instead".into(),
+        }],
+    );
     let r = run(&cfg, "make an equation that equals 7", 1, Some(approver)).await;
     let revised = r.events.iter().find_map(|e| match &e.kind {
-        EventKind::Planned { scope: Some(_), steps, .. } => Some(steps.clone()),
+        EventKind::Planned {
+            scope: Some(_),
+            steps,
+            ..
+        } => Some(steps.clone()),
         _ => None,
     });
     let steps = revised.expect("no revision after the rejection");
-    assert!(steps[0].contains("5"), "the revised step does not use the 5: {steps:?}");
-    assert!(symbol_in(&r.truth, "slot 1").contains(&"5".to_string()), "the 5 was not placed first");
+    assert!(
+        steps[0].contains("5"),
+        "the revised step does not use the 5: {steps:?}"
+    );
+    assert!(
+        symbol_in(&r.truth, "slot 1").contains(&"5".to_string()),
+        "the 5 was not placed first"
+    );
 }

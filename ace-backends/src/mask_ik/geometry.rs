@@ -111,7 +111,9 @@ pub fn footprint_centroid(mask: &ace_core::GoalMask) -> Result<PixelPoint> {
         .centroid(MaskRole::Place)
         .ok_or_else(|| Error::perception("the goal mask has no place region"))?;
     let (pick, place) = (mask.pick(), mask.place());
-    let pick_c = pick.centroid().ok_or_else(|| Error::perception("empty pick region"))?;
+    let pick_c = pick
+        .centroid()
+        .ok_or_else(|| Error::perception("empty pick region"))?;
     if place.area() * 10 >= pick.area() * 9 {
         return Ok(place_c);
     }
@@ -121,7 +123,10 @@ pub fn footprint_centroid(mask: &ace_core::GoalMask) -> Result<PixelPoint> {
         .filter(|&(x, y)| pick.get(x, y))
         .map(|(x, y)| (x as i32, y as i32))
         .collect();
-    let (dx0, dy0) = ((place_c.x - pick_c.x).round() as i32, (place_c.y - pick_c.y).round() as i32);
+    let (dx0, dy0) = (
+        (place_c.x - pick_c.x).round() as i32,
+        (place_c.y - pick_c.y).round() as i32,
+    );
     let mut best = (i64::MIN, dx0, dy0);
     for dy in dy0 - 15..=dy0 + 15 {
         for dx in dx0 - 15..=dx0 + 15 {
@@ -144,7 +149,10 @@ pub fn footprint_centroid(mask: &ace_core::GoalMask) -> Result<PixelPoint> {
             }
         }
     }
-    Ok(PixelPoint::new(pick_c.x + best.1 as f32, pick_c.y + best.2 as f32))
+    Ok(PixelPoint::new(
+        pick_c.x + best.1 as f32,
+        pick_c.y + best.2 as f32,
+    ))
 }
 
 /// Estimates pick and place targets from the mask on this frame.
@@ -184,7 +192,11 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
         table_z
     } else {
         let z = percentile(under.iter().map(|p| p.z).collect(), 0.5);
-        if z - table_z < height / 2.0 { table_z } else { z }
+        if z - table_z < height / 2.0 {
+            table_z
+        } else {
+            z
+        }
     };
     let base = ray_at_height(frame, place_px, base_z)?;
     let place = Point3::new(base.x, base.y, base_z + height / 2.0);
@@ -203,12 +215,27 @@ mod tests {
 
     #[test]
     fn footprint_centroid_undoes_overlap() {
-        let pick = BinaryMask::rect(60, 40, ace_core::BBox { x0: 10, y0: 10, x1: 20, y1: 20 });
+        let pick = BinaryMask::rect(
+            60,
+            40,
+            ace_core::BBox {
+                x0: 10,
+                y0: 10,
+                x1: 20,
+                y1: 20,
+            },
+        );
         let m = ace_core::GoalMask::compose(&pick, PixelPoint::new(18.5, 14.5)).unwrap();
         let c = footprint_centroid(&m).unwrap();
-        assert!((c.x - 18.5).abs() < 0.6 && (c.y - 14.5).abs() < 0.6, "{c:?}");
+        assert!(
+            (c.x - 18.5).abs() < 0.6 && (c.y - 14.5).abs() < 0.6,
+            "{c:?}"
+        );
         let far = ace_core::GoalMask::compose(&pick, PixelPoint::new(44.5, 30.5)).unwrap();
-        assert_eq!(footprint_centroid(&far).unwrap(), far.centroid(MaskRole::Place).unwrap());
+        assert_eq!(
+            footprint_centroid(&far).unwrap(),
+            far.centroid(MaskRole::Place).unwrap()
+        );
     }
 
     #[test]

@@ -155,7 +155,14 @@ impl Run {
         // Review: nothing moves before the verdict.
         let t = Instant::now();
         let reviewed = self
-            .review(goal, grounded.mask, grounded.footprint, frame.clone(), attempt, &mut object_id)
+            .review(
+                goal,
+                grounded.mask,
+                grounded.footprint,
+                frame.clone(),
+                attempt,
+                &mut object_id,
+            )
             .await?;
         self.add_stage("review", t);
         let (mask, footprint) = match reviewed {
@@ -478,11 +485,9 @@ impl Run {
                         }
                         None => mask.pick(),
                     };
-                    let target = place
-                        .or_else(|| footprint.centroid())
-                        .ok_or_else(|| {
-                            Error::perception("the corrected mask has no place region")
-                        })?;
+                    let target = place.or_else(|| footprint.centroid()).ok_or_else(|| {
+                        Error::perception("the corrected mask has no place region")
+                    })?;
                     footprint = pick_region.moved_to(target)?;
                     mask = GoalMask::compose(&pick_region, target)?.with_meta(
                         Provenance::HumanEdit,
