@@ -13,6 +13,8 @@ pub mod kinematics;
 pub mod mask_ik;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+#[cfg(feature = "openai")]
+pub mod openai;
 pub mod rng;
 #[cfg(feature = "rules")]
 pub mod rules;
@@ -35,6 +37,8 @@ pub fn register_builtin(registry: &mut Registry) {
     mask_ik::register(registry);
     #[cfg(feature = "sim-oracle")]
     sim_oracle::register(registry);
+    #[cfg(feature = "openai")]
+    openai::register(registry);
     let _ = registry;
 }
 
