@@ -22,6 +22,10 @@ pub struct Cli {
 enum Command {
     /// Run an instruction end to end on the configured stack.
     Run(RunArgs),
+    /// The real SO-101 on its serial bus: scan, status, calibrate, teleop.
+    #[cfg(feature = "so101")]
+    #[command(subcommand)]
+    Arm(crate::arm::ArmCommand),
     /// Run the paper's evaluation protocol in simulation.
     Bench(crate::bench::BenchArgs),
     /// Validate a stack file without running it.
@@ -69,6 +73,8 @@ impl Command {
             Command::Bench(args) => Some(&args.config),
             Command::Check { config } | Command::Render { config, .. } => Some(config),
             Command::Kinds | Command::Plugins(_) => None,
+            #[cfg(feature = "so101")]
+            Command::Arm(_) => None,
         }
     }
 }
@@ -142,6 +148,8 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
         }
         Command::Run(args) => crate::run::run(args, registry).await,
         Command::Bench(args) => crate::bench::bench(args, registry).await,
+        #[cfg(feature = "so101")]
+        Command::Arm(cmd) => crate::arm::arm(cmd, registry).await,
         Command::Render { config, out, seed } => {
             let cfg = load_config(&config, &registry)?;
             crate::render::render(&cfg, &registry, &out, seed).await?;

@@ -11,6 +11,8 @@
 //! ```
 #![deny(missing_docs)]
 
+#[cfg(feature = "so101")]
+mod arm;
 pub mod bench;
 mod cli;
 pub mod plugins;

@@ -28,7 +28,7 @@
 //!    nothing behind.
 //!
 //! **The registration is Rust ABI behind a C entry point.** What crosses the boundary after the
-//! checks — the [`Registry`], `Box<dyn Grounder>`, futures, [`Frame`](crate::Frame)s — are Rust
+//! checks — the [`Registry`], `Box<dyn Grounder>`, futures, [`Frame`]s — are Rust
 //! types with no stable layout, so host and plugin must be built by the same rustc, against the
 //! same ace-core with the same features, for the same target; the metadata checks exactly that.
 //! Every factory and backend a plugin registers through [`PluginRegistrar`] is wrapped so that a
