@@ -292,3 +292,71 @@ async fn live_template_without_tools_is_a_clear_error_not_a_hang() {
     .await;
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// `[planner] kind = "openai"` pointed at the local server drives the MuJoCo loop: the
+/// fixture's choices are arbitrary, so this checks that the loop ran, not that it succeeded.
+#[cfg(all(feature = "mujoco", feature = "sim-oracle", feature = "mask-ik"))]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_openai_planner_drives_the_mujoco_loop() {
+    use ace_core::{BuildContext, Engine, EventKind, Registry, Slot, StackConfig, TaskId};
+    let _one = SERIAL.lock().await;
+    let server = LlamaServer::start(None);
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/sim-formula-openai.toml"
+    );
+    let mut cfg = StackConfig::from_file(path).unwrap();
+    let mut keys = cfg.slot(Slot::Planner).keys.clone();
+    keys.insert(
+        "base_url".into(),
+        toml::Value::String(format!("http://127.0.0.1:{}/v1", server.port)),
+    );
+    keys.insert(
+        "model".into(),
+        toml::Value::String("tiny-qwen2-tools".into()),
+    );
+    keys.insert("max_tokens".into(), toml::Value::Integer(160));
+    keys.insert("max_turns".into(), toml::Value::Integer(3));
+    cfg.set_slot(Slot::Planner, "openai", keys);
+    cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
+    cfg.engine.save_frames = false;
+    cfg.engine.max_replans = 1;
+    let mut r = Registry::new();
+    ace_backends::register_builtin(&mut r);
+    let stack = r
+        .build(&cfg, &BuildContext::new(cfg.base_dir.clone(), 1))
+        .unwrap();
+    let mut engine = Engine::new(stack);
+    let mut rx = engine.subscribe();
+    let summary = engine
+        .run(
+            TaskId::new("openai-mujoco"),
+            "make an equation that equals 7",
+        )
+        .await
+        .unwrap();
+    let mut planned = 0;
+    let mut stepped = 0;
+    while let Ok(e) = rx.try_recv() {
+        match e.kind {
+            EventKind::Planned { .. } => planned += 1,
+            EventKind::StepStarted { .. } => stepped += 1,
+            _ => {}
+        }
+    }
+    eprintln!(
+        "openai + MuJoCo: {:?}, {planned} plans, {stepped} step attempts",
+        summary.status
+    );
+    assert!(
+        planned >= 1,
+        "the model's plan never reached the engine: {:?}",
+        summary.status
+    );
+    assert!(
+        stepped >= 1,
+        "no step of the model's workflow ran: {:?}",
+        summary.status
+    );
+    drop(server);
+}
