@@ -69,10 +69,10 @@
     <geom name="table_leg_4" type="box" pos="0.6 0.35 -0.385" size="0.02 0.02 0.345" material="mat_table"/>
 
     <!-- zones: 1 mm thick visual patches floating 0.5 mm above the table -->
-    <geom name="left_area" class="zone" pos="0.17 -0.17 0.0005" size="0.07 0.06 0.0005" material="mat_zone_left"/>
-    <site name="left_area" class="zone" pos="0.17 -0.17 0"/>
-    <geom name="right_area" class="zone" pos="0.17 0.17 0.0005" size="0.07 0.06 0.0005" material="mat_zone_right"/>
-    <site name="right_area" class="zone" pos="0.17 0.17 0"/>
+    <geom name="left_area" class="zone" pos="0.14 -0.14 0.0005" size="0.07 0.05 0.0005" material="mat_zone_left"/>
+    <site name="left_area" class="zone" pos="0.14 -0.14 0"/>
+    <geom name="right_area" class="zone" pos="0.14 0.14 0.0005" size="0.07 0.05 0.0005" material="mat_zone_right"/>
+    <site name="right_area" class="zone" pos="0.14 0.14 0"/>
     <geom name="assembly_strip" class="zone" pos="0.22 0 0.0005" size="0.025 0.115 0.0005" material="mat_strip"/>
     <site name="assembly_strip" class="zone" pos="0.22 0 0"/>
     <geom name="slot_1" class="zone" pos="0.22 -0.09 0.0008" size="0.016 0.016 0.0005" material="mat_slot"/>

@@ -179,15 +179,20 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
     let pick = Point3::new(cx, cy, table_z + height / 2.0);
     let yaw = face_yaw(&top);
 
-    // The place centroid marks where the object's base centre goes: the ray through it meets
-    // the surface under the footprint (the table, or the top of an object to stack on). The
-    // engine centres footprints on zone and object centroids, which are surface points, so the
-    // same reading keeps the object inside a zone instead of shifted towards the camera by
-    // the object's height.
+    // The footprint is the pick region moved in the image: its centroid is where the object's
+    // image centroid goes. Carry the offset between the surface point seen at the pick
+    // centroid and the object's centre over to the place centroid, on whatever surface lies
+    // under the footprint (the table, or the top of an object to stack on).
+    let surface_z = percentile(pts.iter().map(|p| p.z).collect(), 0.5);
+    let pick_px = mask
+        .centroid(MaskRole::Pick)
+        .ok_or_else(|| Error::perception("empty pick region"))?;
     let place_px = footprint_centroid(mask)?;
+    let s_pick = ray_at_height(frame, pick_px, surface_z)?;
+    let (ox, oy) = (pick.x - s_pick.x, pick.y - s_pick.y);
     let under = region_points(frame, &mask.place())?;
     // The median, not the top: a footprint that grazes a neighbouring object must not turn a
-    // table placement into a stack. Less than half a cube of height is the table.
+    // table placement into a stack. Less than half the object's height is the table.
     let base_z = if under.is_empty() {
         table_z
     } else {
@@ -198,8 +203,8 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
             z
         }
     };
-    let base = ray_at_height(frame, place_px, base_z)?;
-    let place = Point3::new(base.x, base.y, base_z + height / 2.0);
+    let s_place = ray_at_height(frame, place_px, base_z + (surface_z - table_z))?;
+    let place = Point3::new(s_place.x + ox, s_place.y + oy, base_z + height / 2.0);
     Ok(Targets {
         pick,
         yaw,

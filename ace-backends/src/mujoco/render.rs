@@ -95,8 +95,10 @@ pub(crate) struct Images {
 }
 
 /// The offscreen renderer of one model.
+///
+/// Fields drop in declaration order: the MuJoCo context frees GL objects, so it must go while
+/// the GL context (declared last) is still alive.
 pub(crate) struct Renderer {
-    gl: Gl,
     context: MjrContext,
     scene: MjvScene,
     option: MjvOption,
@@ -104,6 +106,14 @@ pub(crate) struct Renderer {
     height: u32,
     near: f32,
     far: f32,
+    gl: Gl,
+}
+
+impl Drop for Renderer {
+    fn drop(&mut self) {
+        // mjr_freeContext needs this GL context current on this thread.
+        let _ = self.gl.make_current();
+    }
 }
 
 impl Renderer {
@@ -122,7 +132,6 @@ impl Renderer {
         let scene = MjvScene::new(model, model.ffi().ngeom as usize + 64);
         let extent = model.stat().extent as f32;
         Ok(Renderer {
-            gl,
             context,
             scene,
             option: MjvOption::default(),
@@ -130,6 +139,7 @@ impl Renderer {
             height,
             near: vis.map.znear * extent,
             far: vis.map.zfar * extent,
+            gl,
         })
     }
 

@@ -107,11 +107,12 @@ pub struct PlacedCube {
     pub yaw: f64,
 }
 
-/// Zones cubes must not start in: (centre x, centre y, half x, half y) plus a margin.
+/// Zones cubes must not start in: (centre x, centre y, half x, half y) plus a margin. The
+/// areas sit inside the top-down reach (≤ 0.25 m from the shoulder) corner to corner.
 const KEEP_OUT: [(f64, f64, f64, f64); 3] = [
     (0.22, 0.0, 0.025, 0.115),
-    (0.17, 0.17, 0.07, 0.06),
-    (0.17, -0.17, 0.07, 0.06),
+    (0.14, 0.14, 0.07, 0.05),
+    (0.14, -0.14, 0.07, 0.05),
 ];
 
 const SHOULDER_X: f64 = 0.0388;

@@ -44,10 +44,26 @@ pub(crate) struct CaptureRequest {
     pub(crate) segmentation: bool,
 }
 
+/// The running world thread. Dropping the last handle closes its channel and joins it, so the
+/// process never exits while the thread is still freeing GL and MuJoCo state.
+struct WorldThread {
+    tx: Option<mpsc::Sender<Cmd>>,
+    join: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for WorldThread {
+    fn drop(&mut self) {
+        self.tx.take();
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+        }
+    }
+}
+
 /// A cheap, clonable handle on the world; the thread starts on first use.
 #[derive(Clone)]
 pub struct WorldHandle {
-    inner: Arc<Mutex<Option<mpsc::Sender<Cmd>>>>,
+    inner: Arc<Mutex<Option<WorldThread>>>,
     config: Arc<MujocoArmConfig>,
     scene_path: PathBuf,
     seed: u64,
@@ -94,7 +110,9 @@ impl WorldHandle {
 
     /// Starts the world thread (loads the scene); idempotent. Errors name the scene file.
     pub(crate) async fn start(&self) -> Result<mpsc::Sender<Cmd>> {
-        if let Some(tx) = self.inner.lock().unwrap().as_ref() {
+        if let Some(t) = self.inner.lock().unwrap().as_ref()
+            && let Some(tx) = &t.tx
+        {
             return Ok(tx.clone());
         }
         let (ready_tx, ready_rx) = oneshot::channel();
@@ -102,7 +120,7 @@ impl WorldHandle {
         let config = self.config.clone();
         let path = self.scene_path.clone();
         let seed = self.seed;
-        std::thread::Builder::new()
+        let join = std::thread::Builder::new()
             .name("ace-mujoco-world".into())
             .spawn(move || match World::load(&config, &path, seed) {
                 Ok(mut world) => {
@@ -118,8 +136,14 @@ impl WorldHandle {
             .await
             .map_err(|_| Error::unexpected("the MuJoCo thread died while loading"))??;
         let mut guard = self.inner.lock().unwrap();
-        // Another task may have started it meanwhile: keep the first.
-        Ok(guard.get_or_insert(tx).clone())
+        // Another task may have started it meanwhile: keep the first (this one's thread ends
+        // when its channel drops here).
+        let t = guard.get_or_insert(WorldThread {
+            tx: Some(tx),
+            join: Some(join),
+        });
+        t.tx.clone()
+            .ok_or_else(|| Error::unexpected("the MuJoCo world thread has stopped"))
     }
 
     async fn ask<T>(&self, make: impl FnOnce(oneshot::Sender<T>) -> Cmd) -> Result<T> {

@@ -41,8 +41,19 @@ pub fn relative_point(
     Ok(point)
 }
 
-/// A free spot in a zone for the object's footprint: inside the zone and clear of `occupied`,
-/// nearest the zone's centroid; the centroid itself when no spot is free.
+/// How far above its bottom edge an object's base point lies in the image: half-way from its
+/// centroid to the bottom of its region. Seen obliquely from above, an upright object's image
+/// rises above the spot it stands on, so a zone target places this point, not the centroid.
+pub fn base_offset(pick: &BinaryMask) -> f32 {
+    match (pick.bbox(), pick.centroid()) {
+        (Some(b), Some(c)) => ((b.y1 as f32 - 0.5 - c.y) * 0.5).max(0.0),
+        _ => 0.0,
+    }
+}
+
+/// Where the footprint's centroid goes so the object stands in a zone: its base point on the
+/// free spot nearest the zone's centroid (inside the zone, the footprint clear of `occupied`
+/// and in the image); the zone's centroid when no spot is free.
 pub fn free_spot_in_zone(
     zone: &BinaryMask,
     pick: &BinaryMask,
@@ -57,22 +68,26 @@ pub fn free_spot_in_zone(
     let pb = pick
         .bbox()
         .ok_or_else(|| Error::perception("the pick object's region is empty"))?;
+    let k = base_offset(pick);
+    let lift = |p: PixelPoint| PixelPoint::new(p.x, p.y - k);
     let pick_area = pick.area().max(1);
-    let step = (pb.width().min(pb.height()) / 2).max(1) as usize;
+    let step = (pb.width().min(pb.height()) / 3).max(1) as usize;
     let mut candidates = Vec::new();
     for y in (zb.y0..zb.y1).step_by(step) {
         for x in (zb.x0..zb.x1).step_by(step) {
-            candidates.push(PixelPoint::new(x as f32, y as f32));
+            if zone.get(x, y) {
+                candidates.push(PixelPoint::new(x as f32, y as f32));
+            }
         }
     }
     candidates.sort_by(|a, b| a.distance(&centre).total_cmp(&b.distance(&centre)));
-    for c in candidates.into_iter().take(400) {
-        let footprint = pick.moved_to(c)?;
+    for c in candidates.into_iter().take(600) {
+        let footprint = pick.moved_to(lift(c))?;
         if footprint.area() < pick_area * 9 / 10 {
             continue; // partly outside the image
         }
-        let inside = footprint.intersection_area(zone)?;
-        if inside * 10 < footprint.area() * 9 {
+        // Most of the object must overlap the zone in the image, and none of it another object.
+        if footprint.intersection_area(zone)? * 2 < footprint.area() {
             continue;
         }
         let mut clear = true;
@@ -83,10 +98,10 @@ pub fn free_spot_in_zone(
             }
         }
         if clear {
-            return Ok(c);
+            return Ok(lift(c));
         }
     }
-    Ok(centre)
+    Ok(lift(centre))
 }
 
 #[cfg(test)]
@@ -118,6 +133,11 @@ mod tests {
         let second = free_spot_in_zone(&zone, &pick, std::slice::from_ref(&taken)).unwrap();
         let fp = pick.moved_to(second).unwrap();
         assert_eq!(fp.intersection_area(&taken).unwrap(), 0);
-        assert_eq!(fp.intersection_area(&zone).unwrap(), fp.area());
+        assert!(fp.intersection_area(&zone).unwrap() * 2 >= fp.area());
+        // The base point (below the centroid) is what lands on the zone.
+        assert!(
+            (first.y + base_offset(&pick) - zone.centroid().unwrap().y).abs() < 4.0,
+            "{first:?}"
+        );
     }
 }
