@@ -99,3 +99,18 @@ pub(crate) fn line(e: &Event) -> Option<String> {
     };
     Some(format!("{t:7.2}s {step}{body}"))
 }
+
+/// What the run waits for after an event, for the spinner.
+pub(crate) fn waiting_for(e: &Event) -> String {
+    match &e.kind {
+        EventKind::TaskStarted { .. } | EventKind::SceneSurveyed { .. } => "planning…",
+        EventKind::Planned { .. } | EventKind::StepStarted { .. } => "grounding…",
+        EventKind::Grounded { .. } | EventKind::ReviewRequested { .. } => "waiting for review…",
+        EventKind::Reviewed { .. }
+        | EventKind::TrackingStarted { .. }
+        | EventKind::ChunkExecuted { .. } => "executing…",
+        EventKind::Verified { .. } | EventKind::Decided { .. } => "deciding…",
+        _ => "",
+    }
+    .to_string()
+}

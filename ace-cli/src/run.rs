@@ -26,11 +26,30 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
     let handle = engine.handle();
     let mut events = engine.subscribe();
     let quiet = args.quiet;
+    // A spinner says the run is alive while a step executes; lines go above it. Without a
+    // terminal (pipes, CI) plain lines only.
+    let spinner = (!quiet && std::io::IsTerminal::is_terminal(&std::io::stdout())).then(|| {
+        let pb = indicatif::ProgressBar::new_spinner();
+        pb.enable_steady_tick(std::time::Duration::from_millis(120));
+        pb
+    });
     let printer = tokio::spawn(async move {
         while let Ok(e) = events.recv().await {
-            if !quiet && let Some(line) = crate::print::line(&e) {
-                println!("{line}");
+            if quiet {
+                continue;
             }
+            if let Some(line) = crate::print::line(&e) {
+                match &spinner {
+                    Some(pb) => {
+                        pb.println(line);
+                        pb.set_message(crate::print::waiting_for(&e));
+                    }
+                    None => println!("{line}"),
+                }
+            }
+        }
+        if let Some(pb) = spinner {
+            pb.finish_and_clear();
         }
     });
     let cancel = handle.clone();
