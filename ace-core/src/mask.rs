@@ -417,22 +417,9 @@ fn bbox_of(data: &[u8], width: u32, height: u32, inside: impl Fn(u8) -> bool) ->
 impl BinaryMask {
     /// Run-length form `WxH:v*n …` with `v` in {0, 1}, for journals.
     pub fn to_rle(&self) -> String {
-        let mut s = format!("{}x{}:", self.width, self.height);
-        let mut iter = self.data.iter().copied().peekable();
-        let mut first = true;
-        while let Some(v) = iter.next() {
-            let mut n = 1usize;
-            while iter.peek() == Some(&v) {
-                iter.next();
-                n += 1;
-            }
-            if !first {
-                s.push(' ');
-            }
-            first = false;
-            s.push_str(&format!("{v}*{n}"));
-        }
-        s
+        rle(self.width, self.height, &self.data, |v| {
+            if v == 0 { '0' } else { '1' }
+        })
     }
 
     /// Parses [`BinaryMask::to_rle`]'s form, checking the runs add up to the size.
@@ -453,6 +440,28 @@ impl<'de> Deserialize<'de> for BinaryMask {
         let s = String::deserialize(d)?;
         BinaryMask::from_rle(&s).map_err(serde::de::Error::custom)
     }
+}
+
+/// `WxH:` then `symbol*count` runs, the run-length form both mask types write.
+fn rle(width: u32, height: u32, data: &[u8], symbol: impl Fn(u8) -> char) -> String {
+    let mut s = format!("{width}x{height}:");
+    let mut iter = data.iter().copied().peekable();
+    let mut first = true;
+    while let Some(v) = iter.next() {
+        let mut n = 1usize;
+        while iter.peek() == Some(&v) {
+            iter.next();
+            n += 1;
+        }
+        if !first {
+            s.push(' ');
+        }
+        first = false;
+        s.push(symbol(v));
+        s.push('*');
+        s.push_str(&n.to_string());
+    }
+    s
 }
 
 /// Who made a mask.
@@ -698,29 +707,11 @@ impl GoalMask {
     ///
     /// Values are written as `0`, `p` (pick) and `P` (place), e.g. `4x2:0*3 p*2 P*3`.
     pub fn to_rle(&self) -> String {
-        let mut s = format!("{}x{}:", self.width, self.height);
-        let mut iter = self.data.iter().copied().peekable();
-        let mut first = true;
-        while let Some(v) = iter.next() {
-            let mut n = 1usize;
-            while iter.peek() == Some(&v) {
-                iter.next();
-                n += 1;
-            }
-            if !first {
-                s.push(' ');
-            }
-            first = false;
-            let c = match v {
-                PICK_VALUE => 'p',
-                PLACE_VALUE => 'P',
-                _ => '0',
-            };
-            s.push(c);
-            s.push('*');
-            s.push_str(&n.to_string());
-        }
-        s
+        rle(self.width, self.height, &self.data, |v| match v {
+            PICK_VALUE => 'p',
+            PLACE_VALUE => 'P',
+            _ => '0',
+        })
     }
 
     /// Parses [`GoalMask::to_rle`]'s form back, checking the runs add up to the size.
