@@ -22,9 +22,18 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
     }
     let ctx = BuildContext::new(cfg.base_dir.clone(), args.seed);
     let stack = registry.build(&cfg, &ctx)?;
+    let sim = ace_backends::sim::sim_world(&ctx, "ace run").ok();
     let mut engine = Engine::new(stack);
     let handle = engine.handle();
     let mut events = engine.subscribe();
+    let mut scorer_events = engine.subscribe();
+    let collected = tokio::spawn(async move {
+        let mut v = Vec::new();
+        while let Ok(e) = scorer_events.recv().await {
+            v.push(e);
+        }
+        v
+    });
     let quiet = args.quiet;
     // A spinner says the run is alive while a step executes; lines go above it. Without a
     // terminal (pipes, CI) plain lines only.
@@ -70,10 +79,25 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
             engine.run(TaskId::new(task), instruction).await
         }
     };
+    let store = engine.store();
     drop(engine);
     let _ = printer.await;
+    let events = collected.await.unwrap_or_default();
     let summary = result?;
     print_summary(&summary);
+    // In simulation a formula episode also gets the paper's fine-grained score.
+    if let (Some(world), Some(target)) = (
+        sim,
+        ace_backends::rules::formula_target(&summary.instruction),
+    ) {
+        let truth = world.truth().await?;
+        let mem = ace_core::Memory::replay(&store.load(&summary.task_id).await?);
+        let fgs = crate::bench::trial::formula_score(&events, &mem, &truth, target);
+        println!(
+            "score      {} / 20 (fine-grained, target {target})",
+            fgs.total
+        );
+    }
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&summary)?;
         if path.as_os_str() == "-" {

@@ -164,3 +164,32 @@ fn bench_smoke_two_trials_per_task_and_the_json_shape() {
         }
     }
 }
+
+#[test]
+fn ace_run_in_simulation_prints_the_fine_grained_score() {
+    let out = ace()
+        .args([
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "-q",
+            "--seed",
+            "3",
+            "--task",
+            "cli-test-score",
+            "make an equation that equals 7",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("score"))
+        .unwrap_or_else(|| panic!("no score line: {stdout}"));
+    assert!(line.contains("/ 20") && line.contains("target 7"), "{line}");
+}

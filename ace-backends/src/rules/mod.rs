@@ -56,6 +56,15 @@ pub use config::RulesConfig;
 pub use formula::Op;
 pub use planner::RulesPlanner;
 
+/// The value a formula-assembly instruction asks for ("make an equation that equals 7" → 7);
+/// `None` for other instructions. Scorers use it to judge an episode.
+pub fn formula_target(instruction: &str) -> Option<i64> {
+    match parse::family(instruction) {
+        Ok(parse::Family::Formula(spec)) => Some(spec.target),
+        _ => None,
+    }
+}
+
 /// Registers `[planner] kind = "rules"` with its typed config, [`RulesConfig`].
 pub fn register(registry: &mut Registry) {
     registry.planner("rules", |cfg: RulesConfig, _| {

@@ -361,3 +361,80 @@ pub async fn run_trial(
         error,
     })
 }
+
+/// The fine-grained score of a finished formula episode, from its events, its journal and the
+/// simulator's ground truth (what `ace run` prints for formula tasks in simulation).
+pub fn formula_score(
+    events: &[ace_core::Event],
+    mem: &Memory,
+    truth: &SimTruth,
+    target: i64,
+) -> Fgs {
+    let goals: BTreeMap<String, ace_core::SubGoal> = mem
+        .live
+        .workflow
+        .steps()
+        .iter()
+        .map(|s| (s.goal.id.clone(), s.goal.clone()))
+        .collect();
+    // (step, object, outcome) of every execution, in order.
+    let mut runs: Vec<(String, Option<String>, String)> = Vec::new();
+    let mut current: Option<String> = None;
+    for e in events {
+        match &e.kind {
+            EventKind::StepStarted { .. } => current = e.step_id.clone(),
+            EventKind::TrackingStarted { object_id, .. } => {
+                if let Some(step) = &current {
+                    runs.push((step.clone(), object_id.clone(), "running".into()));
+                }
+            }
+            EventKind::Verified { outcome, .. } => {
+                if let Some(r) = runs.last_mut()
+                    && r.2 == "running"
+                {
+                    r.2 = outcome.name().to_string();
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut roles: [RoleRecord; 3] = Default::default();
+    let mut final_slots: [Option<String>; 3] = Default::default();
+    for k in 0..3 {
+        let slot = format!("slot_{}", k + 1);
+        let for_slot = |g: &ace_core::SubGoal| matches!(&g.place, PlaceSpec::Zone { name } if canonical_zone(name) == slot);
+        let planned = mem
+            .live
+            .workflow
+            .steps()
+            .iter()
+            .rev()
+            .find(|s| s.status != ace_core::workflow::StepStatus::Superseded && for_slot(&s.goal))
+            .and_then(|s| s.goal.pick.object_id.clone());
+        let executed = runs
+            .iter()
+            .rev()
+            .find(|r| goals.get(&r.0).is_some_and(for_slot))
+            .and_then(|r| r.1.clone());
+        let grasped = executed.as_deref().is_some_and(|id| {
+            runs.iter().any(|r| {
+                r.1.as_deref() == Some(id)
+                    && matches!(r.2.as_str(), "succeeded" | "misplaced" | "dropped")
+            })
+        });
+        roles[k] = RoleRecord {
+            planned: planned.as_deref().and_then(|id| symbol_of(truth, id)),
+            executed: executed.as_deref().and_then(|id| symbol_of(truth, id)),
+            grasped,
+            placed: executed
+                .as_deref()
+                .is_some_and(|id| in_zone(truth, id, &slot)),
+        };
+        final_slots[k] = truth
+            .objects
+            .iter()
+            .find(|o| in_zone(truth, &o.id, &slot))
+            .map(|o| o.symbol.clone());
+    }
+    fine_grained(target, &roles, &final_slots)
+}
