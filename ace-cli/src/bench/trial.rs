@@ -227,50 +227,15 @@ pub async fn run_trial(
         }
     }
     let grounding_ok = !attempts.is_empty() && attempts.iter().all(|a| a.pick_ok && a.place_ok);
-    let grasped = |id: &str| {
-        attempts.iter().any(|a| {
-            a.object_id.as_deref() == Some(id)
-                && matches!(a.outcome.as_str(), "succeeded" | "misplaced" | "dropped")
-        })
-    };
 
     let (success, fgs, roles, final_slots) = match task {
         Task::Formula => {
             let target = ep.target.unwrap_or(0);
-            let mut roles: [RoleRecord; 3] = Default::default();
-            let mut final_slots: [Option<String>; 3] = Default::default();
-            for k in 0..3 {
-                let slot = format!("slot_{}", k + 1);
-                let for_slot = |g: &ace_core::SubGoal| matches!(&g.place, PlaceSpec::Zone { name } if canonical_zone(name) == slot);
-                let planned = mem
-                    .live
-                    .workflow
-                    .steps()
-                    .iter()
-                    .rev()
-                    .find(|s| {
-                        s.status != ace_core::workflow::StepStatus::Superseded && for_slot(&s.goal)
-                    })
-                    .and_then(|s| s.goal.pick.object_id.clone());
-                let executed = attempts
-                    .iter()
-                    .rev()
-                    .find(|a| goals.get(&a.step_id).is_some_and(for_slot))
-                    .and_then(|a| a.object_id.clone());
-                roles[k] = RoleRecord {
-                    planned: planned.as_deref().and_then(|id| symbol_of(&truth, id)),
-                    executed: executed.as_deref().and_then(|id| symbol_of(&truth, id)),
-                    grasped: executed.as_deref().is_some_and(grasped),
-                    placed: executed
-                        .as_deref()
-                        .is_some_and(|id| in_zone(&truth, id, &slot)),
-                };
-                final_slots[k] = truth
-                    .objects
-                    .iter()
-                    .find(|o| in_zone(&truth, &o.id, &slot))
-                    .map(|o| o.symbol.clone());
-            }
+            let runs: Vec<Execution> = attempts
+                .iter()
+                .map(|a| (a.step_id.clone(), a.object_id.clone(), a.outcome.clone()))
+                .collect();
+            let (roles, final_slots) = formula_roles(&runs, &mem, &truth);
             let ok = matches!((&final_slots[0], &final_slots[1], &final_slots[2]), (Some(a), Some(op), Some(b)) if evaluate(a, op, b) == Some(target));
             (
                 ok,
@@ -370,15 +335,7 @@ pub fn formula_score(
     truth: &SimTruth,
     target: i64,
 ) -> Fgs {
-    let goals: BTreeMap<String, ace_core::SubGoal> = mem
-        .live
-        .workflow
-        .steps()
-        .iter()
-        .map(|s| (s.goal.id.clone(), s.goal.clone()))
-        .collect();
-    // (step, object, outcome) of every execution, in order.
-    let mut runs: Vec<(String, Option<String>, String)> = Vec::new();
+    let mut runs: Vec<Execution> = Vec::new();
     let mut current: Option<String> = None;
     for e in events {
         match &e.kind {
@@ -398,6 +355,27 @@ pub fn formula_score(
             _ => {}
         }
     }
+    let (roles, final_slots) = formula_roles(&runs, mem, truth);
+    fine_grained(target, &roles, &final_slots)
+}
+
+/// (step, object the arm went for, verified outcome) of one execution.
+type Execution = (String, Option<String>, String);
+
+/// Per formula role (slots 1–3): the planned and executed symbols, grasped, placed; and what the
+/// slots hold at the end. One place for the rubric's bookkeeping, for `ace bench` and `ace run`.
+fn formula_roles(
+    runs: &[Execution],
+    mem: &Memory,
+    truth: &SimTruth,
+) -> ([RoleRecord; 3], [Option<String>; 3]) {
+    let goals: BTreeMap<String, ace_core::SubGoal> = mem
+        .live
+        .workflow
+        .steps()
+        .iter()
+        .map(|s| (s.goal.id.clone(), s.goal.clone()))
+        .collect();
     let mut roles: [RoleRecord; 3] = Default::default();
     let mut final_slots: [Option<String>; 3] = Default::default();
     for k in 0..3 {
@@ -436,5 +414,5 @@ pub fn formula_score(
             .find(|o| in_zone(truth, &o.id, &slot))
             .map(|o| o.symbol.clone());
     }
-    fine_grained(target, &roles, &final_slots)
+    (roles, final_slots)
 }
