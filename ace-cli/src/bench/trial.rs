@@ -170,13 +170,7 @@ pub async fn run_trial(
     let truth = world.truth().await?;
     let final_positions = positions(&truth);
     let mem = Memory::replay(&engine.store().load(&task_id).await?);
-    let goals: BTreeMap<String, ace_core::SubGoal> = mem
-        .live
-        .workflow
-        .steps()
-        .iter()
-        .map(|s| (s.goal.id.clone(), s.goal.clone()))
-        .collect();
+    let goals = goals_by_id(&mem);
 
     // Attempts, from the event stream.
     let mut attempts: Vec<AttemptRecord> = Vec::new();
@@ -369,13 +363,7 @@ fn formula_roles(
     mem: &Memory,
     truth: &SimTruth,
 ) -> ([RoleRecord; 3], [Option<String>; 3]) {
-    let goals: BTreeMap<String, ace_core::SubGoal> = mem
-        .live
-        .workflow
-        .steps()
-        .iter()
-        .map(|s| (s.goal.id.clone(), s.goal.clone()))
-        .collect();
+    let goals = goals_by_id(mem);
     let mut roles: [RoleRecord; 3] = Default::default();
     let mut final_slots: [Option<String>; 3] = Default::default();
     for k in 0..3 {
@@ -415,4 +403,14 @@ fn formula_roles(
             .map(|o| o.symbol.clone());
     }
     (roles, final_slots)
+}
+
+/// Every sub-goal of the final workflow (superseded ones included), by id.
+fn goals_by_id(mem: &Memory) -> BTreeMap<String, ace_core::SubGoal> {
+    mem.live
+        .workflow
+        .steps()
+        .iter()
+        .map(|s| (s.goal.id.clone(), s.goal.clone()))
+        .collect()
 }
