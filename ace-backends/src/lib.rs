@@ -8,6 +8,8 @@
 use ace_core::Registry;
 
 pub mod approvers;
+#[cfg(feature = "candle")]
+pub mod diffusion;
 pub mod kinematics;
 #[cfg(feature = "mask-ik")]
 pub mod mask_ik;
@@ -15,6 +17,8 @@ pub mod mask_ik;
 pub mod mujoco;
 #[cfg(feature = "openai")]
 pub mod openai;
+#[cfg(any(feature = "candle", feature = "onnx"))]
+pub mod policy_io;
 pub mod rng;
 #[cfg(feature = "rules")]
 pub mod rules;
@@ -39,6 +43,8 @@ pub fn register_builtin(registry: &mut Registry) {
     sim_oracle::register(registry);
     #[cfg(feature = "openai")]
     openai::register(registry);
+    #[cfg(feature = "candle")]
+    diffusion::register(registry);
     let _ = registry;
 }
 

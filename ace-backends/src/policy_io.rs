@@ -1,0 +1,185 @@
+//! What a learned policy sees and emits, in the units LeRobot trains in.
+//!
+//! ACE's traits speak radians and a gripper opening in 0..1 (see [`JointState`]). A LeRobot
+//! SO-101 checkpoint is trained on joint positions in degrees and a gripper in 0..100, so a
+//! checkpoint runs here unchanged only if the state and actions are converted at this boundary.
+//! Images are CHW `f32` in `[0, 1]` (what LeRobot's camera pipeline hands the normaliser); the
+//! goal mask becomes such an image: pick pixels 127/255 ≈ 0.5, place pixels 1.0, the rest 0.
+
+use ace_core::{Error, Frame, GoalMask, JointCommand, JointState, Result};
+use serde::Deserialize;
+
+/// The units of `observation.state` and `action` in a checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Units {
+    /// LeRobot's SO-101 units: joints in degrees, gripper 0 (closed) … 100 (open).
+    #[default]
+    Lerobot,
+    /// ACE's own units: joints in radians, gripper 0 … 1.
+    Radians,
+}
+
+impl Units {
+    fn joint_scale(self) -> f64 {
+        match self {
+            Units::Lerobot => 180.0 / std::f64::consts::PI,
+            Units::Radians => 1.0,
+        }
+    }
+
+    fn gripper_scale(self) -> f64 {
+        match self {
+            Units::Lerobot => 100.0,
+            Units::Radians => 1.0,
+        }
+    }
+}
+
+/// `observation.state`: the arm joints, then the gripper when the arm has one.
+pub fn state_vector(joints: &JointState, units: Units) -> Vec<f32> {
+    let mut v: Vec<f32> = joints
+        .positions
+        .iter()
+        .map(|q| (q * units.joint_scale()) as f32)
+        .collect();
+    if let Some(g) = joints.gripper {
+        v.push((g * units.gripper_scale()) as f32);
+    }
+    v
+}
+
+/// One action row back into a command for an arm with `n_joints` joints (plus the gripper).
+///
+/// # Errors
+/// [`ace_core::ErrorKind::Backend`] when the row is not `n_joints (+1)` long or holds a
+/// non-finite value.
+pub fn command_from_action(
+    action: &[f32],
+    n_joints: usize,
+    has_gripper: bool,
+    units: Units,
+) -> Result<JointCommand> {
+    let want = n_joints + usize::from(has_gripper);
+    if action.len() != want {
+        return Err(Error::backend(format!(
+            "the policy's action has {} values; this arm takes {want} ({n_joints} joints{})",
+            action.len(),
+            if has_gripper { " + gripper" } else { "" }
+        )));
+    }
+    if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+        return Err(Error::backend(format!(
+            "the policy's action {i} is {} (not finite)",
+            action[i]
+        )));
+    }
+    let positions = action[..n_joints]
+        .iter()
+        .map(|a| f64::from(*a) / units.joint_scale())
+        .collect();
+    let gripper =
+        has_gripper.then(|| (f64::from(action[n_joints]) / units.gripper_scale()).clamp(0.0, 1.0));
+    Ok(JointCommand { positions, gripper })
+}
+
+/// The goal mask as a `channels`×`height`×`width` image in `[0, 1]` (value / 255), resized with
+/// nearest neighbour so the three mask values stay exactly three values.
+pub fn mask_image(mask: &GoalMask, channels: usize, height: usize, width: usize) -> Vec<f32> {
+    let (mw, mh) = (mask.width() as usize, mask.height() as usize);
+    let bytes = mask.as_bytes();
+    let mut plane = Vec::with_capacity(height * width);
+    for y in 0..height {
+        let sy = (y * mh / height).min(mh - 1);
+        for x in 0..width {
+            let sx = (x * mw / width).min(mw - 1);
+            plane.push(f32::from(bytes[sy * mw + sx]) / 255.0);
+        }
+    }
+    repeat_plane(plane, channels)
+}
+
+/// The frame's RGB as a 3×`height`×`width` image in `[0, 1]`, resized bilinearly (pixel
+/// centres aligned, as torchvision's `Resize` without antialias) when the sizes differ.
+pub fn rgb_image(frame: &Frame, height: usize, width: usize) -> Vec<f32> {
+    let (fw, fh) = (frame.rgb.width() as usize, frame.rgb.height() as usize);
+    let raw = frame.rgb.as_raw();
+    let mut out = vec![0f32; 3 * height * width];
+    let plane = height * width;
+    let sample = |c: usize, x: usize, y: usize| f32::from(raw[(y * fw + x) * 3 + c]) / 255.0;
+    for y in 0..height {
+        let fy = ((y as f32 + 0.5) * fh as f32 / height as f32 - 0.5).clamp(0.0, (fh - 1) as f32);
+        let (y0, wy) = (fy.floor() as usize, fy - fy.floor());
+        let y1 = (y0 + 1).min(fh - 1);
+        for x in 0..width {
+            let fx =
+                ((x as f32 + 0.5) * fw as f32 / width as f32 - 0.5).clamp(0.0, (fw - 1) as f32);
+            let (x0, wx) = (fx.floor() as usize, fx - fx.floor());
+            let x1 = (x0 + 1).min(fw - 1);
+            for c in 0..3 {
+                let top = sample(c, x0, y0) * (1.0 - wx) + sample(c, x1, y0) * wx;
+                let bottom = sample(c, x0, y1) * (1.0 - wx) + sample(c, x1, y1) * wx;
+                out[c * plane + y * width + x] = top * (1.0 - wy) + bottom * wy;
+            }
+        }
+    }
+    out
+}
+
+fn repeat_plane(plane: Vec<f32>, channels: usize) -> Vec<f32> {
+    if channels == 1 {
+        return plane;
+    }
+    let mut out = Vec::with_capacity(plane.len() * channels);
+    for _ in 0..channels {
+        out.extend_from_slice(&plane);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ace_core::BinaryMask;
+    use std::time::Duration;
+
+    #[test]
+    fn state_and_action_round_trip_in_lerobot_units() {
+        let joints = JointState {
+            positions: vec![std::f64::consts::FRAC_PI_2, -0.5],
+            gripper: Some(0.25),
+            velocities: None,
+            timestamp: Duration::ZERO,
+        };
+        let s = state_vector(&joints, Units::Lerobot);
+        assert!(
+            (s[0] - 90.0).abs() < 1e-4 && (s[2] - 25.0).abs() < 1e-5,
+            "{s:?}"
+        );
+        let cmd = command_from_action(&s, 2, true, Units::Lerobot).unwrap();
+        assert!((cmd.positions[1] + 0.5).abs() < 1e-6);
+        assert!((cmd.gripper.unwrap() - 0.25).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_short_or_nan_action_is_a_clear_error() {
+        let e = command_from_action(&[1.0, 2.0], 5, true, Units::Lerobot).unwrap_err();
+        assert!(
+            e.to_string().contains("has 2 values; this arm takes 6"),
+            "{e}"
+        );
+        let e = command_from_action(&[1.0, f32::NAN], 1, true, Units::Lerobot).unwrap_err();
+        assert!(e.to_string().contains("action 1 is NaN"), "{e}");
+    }
+
+    #[test]
+    fn mask_image_keeps_the_three_values() {
+        let pick = BinaryMask::from_fn(8, 4, |x, _| x < 2);
+        let place = BinaryMask::from_fn(8, 4, |x, _| x >= 6);
+        let mask = GoalMask::from_regions(&pick, &place).unwrap();
+        let img = mask_image(&mask, 3, 2, 4);
+        assert_eq!(img.len(), 24);
+        assert_eq!(&img[..4], &[127.0 / 255.0, 0.0, 0.0, 1.0]);
+        assert_eq!(&img[..8], &img[8..16]);
+    }
+}
