@@ -10,9 +10,8 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use ace_backends::diffusion::resnet::ResNet18;
 use ace_backends::diffusion::{
-    DiffusionConfig, DiffusionPolicy, LoadOptions, Noise, Observation, SchedulerKind, fixtures,
+    DiffusionPolicy, LoadOptions, Noise, Observation, SchedulerKind, fixtures,
 };
 use candle_core::{Device, IndexOp, Tensor};
 
@@ -27,13 +26,7 @@ fn fixture_dir(variant: &str) -> PathBuf {
 /// A copy of the committed checkpoint with `model.safetensors` regenerated.
 fn checkpoint(variant: &str) -> tempfile::TempDir {
     let tmp = tempfile::tempdir().unwrap();
-    for e in std::fs::read_dir(fixture_dir(variant)).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), tmp.path().join(e.file_name())).unwrap();
-    }
-    let cfg = DiffusionConfig::load(&tmp.path().join("config.json")).unwrap();
-    let (h, w) = cfg.encoder_input_hw();
-    fixtures::write_model(tmp.path(), ResNet18::output_hw(h, w)).unwrap();
+    fixtures::materialize(&fixture_dir(variant), tmp.path()).unwrap();
     tmp
 }
 

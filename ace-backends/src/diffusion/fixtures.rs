@@ -141,3 +141,23 @@ pub fn write_model(dir: &Path, grid_hw: (usize, usize)) -> Result<()> {
     }
     candle_core::safetensors::save(&tensors, dir.join("model.safetensors")).map_err(err)
 }
+
+/// Copies a committed fixture checkpoint from `src` to `dst` and writes its
+/// `model.safetensors` there: a complete LeRobot checkpoint directory.
+///
+/// # Errors
+/// As [`write_model`], or I/O errors naming the file.
+pub fn materialize(src: &Path, dst: &Path) -> Result<()> {
+    let io = |p: &Path, e: std::io::Error| Error::backend(format!("{}: {e}", p.display()));
+    std::fs::create_dir_all(dst).map_err(|e| io(dst, e))?;
+    for entry in std::fs::read_dir(src).map_err(|e| io(src, e))? {
+        let entry = entry.map_err(|e| io(src, e))?;
+        if entry.path().is_file() {
+            std::fs::copy(entry.path(), dst.join(entry.file_name()))
+                .map_err(|e| io(&entry.path(), e))?;
+        }
+    }
+    let cfg = super::DiffusionConfig::load(&dst.join("config.json"))?;
+    let (h, w) = cfg.encoder_input_hw();
+    write_model(dst, super::resnet::ResNet18::output_hw(h, w))
+}

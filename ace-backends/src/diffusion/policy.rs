@@ -81,6 +81,7 @@ pub struct DiffusionPolicy {
     parameters: usize,
     obs: VecDeque<Step>,
     actions: VecDeque<Vec<f32>>,
+    seed: u64,
     rng: SeededRng,
     spare: Option<f32>,
 }
@@ -229,6 +230,7 @@ impl DiffusionPolicy {
             parameters,
             obs: VecDeque::new(),
             actions: VecDeque::new(),
+            seed: opts.seed,
             rng: SeededRng::new(opts.seed),
             spare: None,
         })
@@ -264,10 +266,13 @@ impl DiffusionPolicy {
         &self.unet
     }
 
-    /// Empties both queues (LeRobot's `reset`, on a new episode or primitive).
+    /// Empties both queues (LeRobot's `reset`, on a new episode or primitive) and restarts
+    /// the noise stream from the seed, so the same observations give the same actions.
     pub fn reset(&mut self) {
         self.obs.clear();
         self.actions.clear();
+        self.rng = SeededRng::new(self.seed);
+        self.spare = None;
     }
 
     /// Normalises an observation and appends it to the observation queue; the first one fills

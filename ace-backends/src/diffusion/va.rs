@@ -103,7 +103,7 @@ pub fn parse_device(name: &str) -> Result<Device> {
 pub struct DiffusionVaPolicy {
     inner: Arc<Mutex<DiffusionPolicy>>,
     cfg: DiffusionVaConfig,
-    emitted: usize,
+    executed: usize,
 }
 
 impl DiffusionVaPolicy {
@@ -128,7 +128,7 @@ impl DiffusionVaPolicy {
         Ok(DiffusionVaPolicy {
             inner: Arc::new(Mutex::new(policy)),
             cfg,
-            emitted: 0,
+            executed: 0,
         })
     }
 
@@ -166,7 +166,7 @@ impl VaPolicy for DiffusionVaPolicy {
     }
 
     async fn reset(&mut self) -> Result<()> {
-        self.emitted = 0;
+        self.executed = 0;
         self.inner
             .lock()
             .map_err(|_| Error::unexpected("diffusion policy lock poisoned"))?
@@ -194,7 +194,10 @@ impl VaPolicy for DiffusionVaPolicy {
         .await
         .map_err(|e| Error::unexpected(format!("diffusion inference task: {e}")))??;
         let n_joints = input.arm.joints.len();
-        let remaining = self.cfg.max_actions.saturating_sub(self.emitted);
+        // the engine reports how much of the previous chunk ran (receding horizon): the budget
+        // counts executed actions, not emitted ones
+        self.executed += input.executed;
+        let remaining = self.cfg.max_actions.saturating_sub(self.executed);
         let actions = rows
             .iter()
             .take(remaining)
@@ -202,10 +205,8 @@ impl VaPolicy for DiffusionVaPolicy {
                 policy_io::command_from_action(row, n_joints, input.arm.has_gripper, self.cfg.units)
             })
             .collect::<Result<Vec<_>>>()?;
-        // the engine reports what ran of the previous chunk; count what was actually executed
-        self.emitted += actions.len();
         Ok(ActionChunk {
-            done_hint: self.emitted >= self.cfg.max_actions,
+            done_hint: actions.len() >= remaining,
             actions,
             dt: Duration::from_millis(self.cfg.dt_ms),
         })
