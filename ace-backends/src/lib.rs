@@ -15,6 +15,8 @@ pub mod kinematics;
 pub mod mask_ik;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+#[cfg(feature = "onnx")]
+pub mod onnx;
 #[cfg(feature = "openai")]
 pub mod openai;
 #[cfg(any(feature = "candle", feature = "onnx"))]
@@ -45,6 +47,8 @@ pub fn register_builtin(registry: &mut Registry) {
     openai::register(registry);
     #[cfg(feature = "candle")]
     diffusion::register(registry);
+    #[cfg(feature = "onnx")]
+    onnx::register(registry);
     let _ = registry;
 }
 

@@ -34,7 +34,11 @@ fn cargo() -> Command {
 
 /// Native libraries the backends link, each from its PyPI wheel, by a script under tools/.
 fn setup() -> Result<(), String> {
-    for script in ["tools/setup-mujoco.sh", "tools/setup-llama-server.sh"] {
+    for script in [
+        "tools/setup-mujoco.sh",
+        "tools/setup-onnxruntime.sh",
+        "tools/setup-llama-server.sh",
+    ] {
         if root().join(script).exists() {
             run(Command::new("bash").arg(script))?;
         }
