@@ -28,6 +28,10 @@ enum Command {
     Arm(crate::arm::ArmCommand),
     /// Run the paper's evaluation protocol in simulation.
     Bench(crate::bench::BenchArgs),
+    /// LeRobot Diffusion Policy checkpoints: info, bench.
+    #[cfg(feature = "candle")]
+    #[command(subcommand)]
+    Policy(crate::policy::PolicyCommand),
     /// Validate a stack file without running it.
     Check {
         /// The stack file.
@@ -75,6 +79,8 @@ impl Command {
             Command::Kinds | Command::Plugins(_) => None,
             #[cfg(feature = "so101")]
             Command::Arm(_) => None,
+            #[cfg(feature = "candle")]
+            Command::Policy(_) => None,
         }
     }
 }
@@ -150,6 +156,8 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
         Command::Bench(args) => crate::bench::bench(args, registry).await,
         #[cfg(feature = "so101")]
         Command::Arm(cmd) => crate::arm::arm(cmd, registry).await,
+        #[cfg(feature = "candle")]
+        Command::Policy(cmd) => crate::policy::policy(cmd),
         Command::Render { config, out, seed } => {
             let cfg = load_config(&config, &registry)?;
             crate::render::render(&cfg, &registry, &out, seed).await?;

@@ -16,6 +16,8 @@ mod arm;
 pub mod bench;
 mod cli;
 pub mod plugins;
+#[cfg(feature = "candle")]
+mod policy;
 mod print;
 mod render;
 mod run;

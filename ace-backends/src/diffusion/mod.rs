@@ -9,6 +9,7 @@
 //! `tools/lerobot/make_diffusion_fixtures.py` (see `tests/diffusion_parity.rs`).
 
 pub mod config;
+pub mod conv1d;
 pub mod encoder;
 pub mod fixtures;
 pub mod normalize;

@@ -2,9 +2,9 @@
 //! conditioned on the timestep embedding and the observation features by FiLM.
 
 use candle_core::{D, DType, Module, Result, Tensor};
-use candle_nn::{
-    Conv1d, Conv1dConfig, ConvTranspose1d, ConvTranspose1dConfig, GroupNorm, Linear, VarBuilder,
-};
+use candle_nn::{GroupNorm, Linear, VarBuilder};
+
+use super::conv1d::Conv1dLayer;
 
 /// The shape of a UNet, from `config.json`.
 #[derive(Debug, Clone)]
@@ -28,18 +28,14 @@ pub struct UnetShape {
 /// Conv1d → GroupNorm → Mish.
 #[derive(Debug, Clone)]
 struct ConvBlock {
-    conv: Conv1d,
+    conv: Conv1dLayer,
     norm: GroupNorm,
 }
 
 impl ConvBlock {
     fn load(cin: usize, cout: usize, k: usize, groups: usize, vb: VarBuilder) -> Result<Self> {
-        let cfg = Conv1dConfig {
-            padding: k / 2,
-            ..Default::default()
-        };
         Ok(ConvBlock {
-            conv: candle_nn::conv1d(cin, cout, k, cfg, vb.pp("block.0"))?,
+            conv: Conv1dLayer::conv(cin, cout, k, 1, k / 2, vb.pp("block.0"))?,
             norm: candle_nn::group_norm(groups, cout, 1e-5, vb.pp("block.1"))?,
         })
     }
@@ -55,7 +51,7 @@ struct ResBlock {
     conv1: ConvBlock,
     conv2: ConvBlock,
     cond: Linear,
-    residual: Option<Conv1d>,
+    residual: Option<Conv1dLayer>,
     out_channels: usize,
     film_scale: bool,
 }
@@ -70,7 +66,7 @@ impl ResBlock {
     ) -> Result<Self> {
         let cond_out = if s.film_scale { 2 * cout } else { cout };
         let residual = (cin != cout)
-            .then(|| candle_nn::conv1d(cin, cout, 1, Default::default(), vb.pp("residual_conv")))
+            .then(|| Conv1dLayer::conv(cin, cout, 1, 1, 0, vb.pp("residual_conv")))
             .transpose()?;
         Ok(ResBlock {
             conv1: ConvBlock::load(cin, cout, s.kernel_size, s.n_groups, vb.pp("conv1"))?,
@@ -115,8 +111,8 @@ struct Level {
 #[derive(Debug, Clone)]
 enum Resample {
     Identity,
-    Down(Conv1d),
-    Up(ConvTranspose1d),
+    Down(Conv1dLayer),
+    Up(Conv1dLayer),
 }
 
 impl Resample {
@@ -139,7 +135,7 @@ pub struct Unet1d {
     mid: Vec<ResBlock>,
     up: Vec<Level>,
     final_block: ConvBlock,
-    final_conv: Conv1d,
+    final_conv: Conv1dLayer,
 }
 
 impl Unet1d {
@@ -156,12 +152,7 @@ impl Unet1d {
             let resample = if last {
                 Resample::Identity
             } else {
-                let cfg = Conv1dConfig {
-                    padding: 1,
-                    stride: 2,
-                    ..Default::default()
-                };
-                Resample::Down(candle_nn::conv1d(cout, cout, 3, cfg, vb.pp("2"))?)
+                Resample::Down(Conv1dLayer::conv(cout, cout, 3, 2, 1, vb.pp("2"))?)
             };
             down.push(Level {
                 res1: ResBlock::load(cin, cout, s, cond_dim, vb.pp("0"))?,
@@ -177,21 +168,10 @@ impl Unet1d {
         // LeRobot's `is_last` test never fires on the way up: every level upsamples.
         for (i, &(cout, cin)) in in_out[1..].iter().rev().enumerate() {
             let vb = vb.pp(format!("up_modules.{i}"));
-            let cfg = ConvTranspose1dConfig {
-                padding: 1,
-                stride: 2,
-                ..Default::default()
-            };
             up.push(Level {
                 res1: ResBlock::load(2 * cin, cout, s, cond_dim, vb.pp("0"))?,
                 res2: ResBlock::load(cout, cout, s, cond_dim, vb.pp("1"))?,
-                resample: Resample::Up(candle_nn::conv_transpose1d(
-                    cout,
-                    cout,
-                    4,
-                    cfg,
-                    vb.pp("2"),
-                )?),
+                resample: Resample::Up(Conv1dLayer::transposed(cout, cout, 4, 2, 1, vb.pp("2"))?),
             });
         }
         let d0 = s.down_dims[0];
@@ -204,13 +184,7 @@ impl Unet1d {
             up,
             // LeRobot's final block uses the default 8 groups whatever `n_groups` says.
             final_block: ConvBlock::load(d0, d0, s.kernel_size, 8, vb.pp("final_conv.0"))?,
-            final_conv: candle_nn::conv1d(
-                d0,
-                s.action_dim,
-                1,
-                Default::default(),
-                vb.pp("final_conv.1"),
-            )?,
+            final_conv: Conv1dLayer::conv(d0, s.action_dim, 1, 1, 0, vb.pp("final_conv.1"))?,
         })
     }
 
