@@ -20,8 +20,9 @@ pub(crate) enum PolicyCommand {
         /// LeRobot's pretrained_model directory.
         dir: PathBuf,
     },
-    /// Times inference: one full `select_action` with an empty action queue (encode the
-    /// observations, denoise, unnormalise), the encoder alone and one UNet call.
+    /// Times inference: `select_action` on a fresh episode, an inference on observations never
+    /// encoded before (LeRobot's per-inference work), ACE's per-`act` inference, the encoders
+    /// alone and one UNet call.
     Bench {
         /// LeRobot's pretrained_model directory.
         dir: PathBuf,
@@ -63,7 +64,13 @@ struct Timing {
     threads: usize,
     parameters: usize,
     load_ms: f64,
+    /// `select_action` on a fresh episode: one observation, repeated n_obs_steps times.
     select_action_ms: Stats,
+    /// An inference on n_obs_steps distinct observations none of which was encoded before:
+    /// the work LeRobot does on every inference.
+    fresh_inference_ms: Stats,
+    /// ACE's loop: one inference per `act`, the previous observation already encoded.
+    act_ms: Stats,
     encoder_ms: Stats,
     unet_call_ms: Stats,
 }
@@ -118,16 +125,17 @@ pub(crate) fn policy(cmd: PolicyCommand) -> anyhow::Result<ExitCode> {
             let load_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t = bench(&mut p, iters, warmup, load_ms)?;
             eprintln!(
-                "{}: {} parameters, {} x{} on {} threads: select_action p50 {:.1} ms (mean {:.1}, \
-                 min {:.1}), encoder {:.1} ms, one UNet call {:.2} ms, load {:.0} ms",
+                "{}: {} parameters, {} x{} on {} threads (p50 of {iters}): select_action on a fresh \
+                 episode {:.1} ms, inference on fresh observations {:.1} ms, ACE act {:.1} ms, \
+                 encoder {:.1} ms, one UNet call {:.2} ms, load {:.0} ms",
                 t.checkpoint,
                 t.parameters,
                 t.scheduler,
                 t.steps,
                 t.threads,
                 t.select_action_ms.p50,
-                t.select_action_ms.mean,
-                t.select_action_ms.min,
+                t.fresh_inference_ms.p50,
+                t.act_ms.p50,
                 t.encoder_ms.p50,
                 t.unet_call_ms.p50,
                 t.load_ms
@@ -166,13 +174,33 @@ fn bench(
 ) -> anyhow::Result<Timing> {
     let obs = observation(p);
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    let mut full = Vec::new();
+    let other = Observation {
+        images: obs
+            .images
+            .iter()
+            .map(|i| i.iter().map(|v| 1.0 - v * 0.5).collect())
+            .collect(),
+        state: obs.state.iter().map(|v| v + 1.0).collect(),
+    };
+    let (mut full, mut fresh, mut act) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..warmup + iters {
         p.reset();
         let t = Instant::now();
         p.select_action(&obs, None)?;
+        let first = ms(t);
+        p.reset();
+        for _ in 1..p.config().n_obs_steps {
+            p.push_observation(&obs)?;
+        }
+        let t = Instant::now();
+        p.predict_chunk(&other, None)?;
+        let f = ms(t);
+        let t = Instant::now();
+        p.predict_chunk(&obs, None)?;
         if i >= warmup {
-            full.push(ms(t));
+            act.push(ms(t));
+            full.push(first);
+            fresh.push(f);
         }
     }
     let mut enc = Vec::new();
@@ -183,9 +211,13 @@ fn bench(
         candle_core::DType::F32,
         &candle_core::Device::Cpu,
     )?;
+    let cond = p.global_condition()?;
     for i in 0..warmup + iters {
+        // every queued image through its camera's encoder (no feature cache)
         let t = Instant::now();
-        let cond = p.global_condition()?;
+        for cam in 0..p.image_features().len() {
+            p.encoder(cam).forward(&p.queued_images(cam)?)?;
+        }
         let e = ms(t);
         let t = Instant::now();
         p.unet()
@@ -203,6 +235,8 @@ fn bench(
         parameters: p.parameters(),
         load_ms,
         select_action_ms: stats(full),
+        fresh_inference_ms: stats(fresh),
+        act_ms: stats(act),
         encoder_ms: stats(enc),
         unet_call_ms: stats(unet),
     })

@@ -2,9 +2,13 @@
 
 Both run the same checkpoint directory (e.g. one written by make_diffusion_fixtures.py
 --keep-model), on the same synthetic observation (mid-grey images, zero state), with an empty
-action queue so every call is a full inference (encode n_obs_steps observations, denoise,
-unnormalise), the same sampler and step count, and the same number of threads. Rounds
-alternate between the two so machine load hits both alike; the ratio is per round.
+action queue so every call is a full inference, the same sampler and step count, and the same
+number of threads. Rounds alternate between the two so machine load hits both alike.
+
+torch: `select_action` after `reset()` (LeRobot encodes all n_obs_steps queued images on every
+inference, so this is also its steady-state cost). ace: the same call ("first"), which encodes
+the repeated first observation once, and an inference on n_obs_steps observations none of which
+was encoded before ("fresh"): the same work as torch's, the like-for-like ratio.
 
     ~/.cache/ace/lerobot-venv/bin/python tools/lerobot/bench_diffusion.py DIR \
         --ace target/release/ace --scheduler DDIM --steps 10 --threads 2 --rounds 3 --iters 5
@@ -81,16 +85,24 @@ def main():
         t_torch = torch_round(policy, pre, post, args.iters, args.warmup)
         a = ace_round(args.ace, args.dir, args.scheduler, args.steps, args.iters, args.warmup,
                       args.threads)
-        t_ace = a["select_action_ms"]["p50"]
-        rows.append((t_ace, t_torch))
-        print(f"round {r}: ace {t_ace:.1f} ms (encoder {a['encoder_ms']['p50']:.1f}, unet call "
-              f"{a['unet_call_ms']['p50']:.2f}) torch {t_torch:.1f} ms ratio {t_ace / t_torch:.2f}",
+        fresh, first = a["fresh_inference_ms"]["p50"], a["select_action_ms"]["p50"]
+        rows.append((fresh, first, t_torch))
+        print(f"round {r}: torch {t_torch:.1f} ms | ace fresh {fresh:.1f} ms ({fresh / t_torch:.2f}x) "
+              f"first {first:.1f} ms ({first / t_torch:.2f}x) | ace encoder "
+              f"{a['encoder_ms']['p50']:.1f} ms, unet call {a['unet_call_ms']['p50']:.2f} ms",
               file=sys.stderr)
-    ratios = sorted(a / t for a, t in rows)
+
+    def median(v):
+        v = sorted(v)
+        return v[len(v) // 2]
+
     print(json.dumps({"dir": args.dir, "params": params, "scheduler": args.scheduler,
                       "steps": args.steps, "threads": args.threads,
-                      "ace_ms": sorted(a for a, _ in rows), "torch_ms": sorted(t for _, t in rows),
-                      "ratio_median": ratios[len(ratios) // 2]}, indent=1))
+                      "torch_ms": median(t for _, _, t in rows),
+                      "ace_fresh_ms": median(f for f, _, _ in rows),
+                      "ace_first_ms": median(f for _, f, _ in rows),
+                      "ratio_fresh": median(f / t for f, _, t in rows),
+                      "ratio_first": median(f / t for _, f, t in rows)}, indent=1))
 
 
 if __name__ == "__main__":

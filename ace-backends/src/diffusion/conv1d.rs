@@ -103,7 +103,10 @@ impl StreamConv1d {
                     let row = &xs[(bi * cin + ci) * t..][..t];
                     for j in 0..self.k {
                         let pos = (to * self.stride + j) as isize - self.padding as isize;
-                        if pos < 0 || pos as usize >= virt || !(pos as usize).is_multiple_of(self.dilate) {
+                        if pos < 0
+                            || pos as usize >= virt
+                            || !(pos as usize).is_multiple_of(self.dilate)
+                        {
                             continue;
                         }
                         col[ci * self.k + j] = row[pos as usize / self.dilate];
@@ -123,9 +126,17 @@ impl StreamConv1d {
                 let mut off = 0;
                 while off < kk {
                     let len = block.min(kk - off);
-                    for (r, out_row) in out.chunks_exact_mut(n).enumerate() {
-                        let w = &self.weight[(first + r) * kk + off..][..len];
-                        dots(w, &cols, kk, off, out_row);
+                    let row = |r: usize| &self.weight[(first + r) * kk + off..][..len];
+                    let mut pairs = out.chunks_exact_mut(2 * n);
+                    let mut r = 0;
+                    for pair in &mut pairs {
+                        let (o0, o1) = pair.split_at_mut(n);
+                        dots2([row(r), row(r + 1)], &cols, kk, off, [o0, o1]);
+                        r += 2;
+                    }
+                    let rest = pairs.into_remainder();
+                    if !rest.is_empty() {
+                        dots(row(r), &cols, kk, off, rest);
                     }
                     off += len;
                 }
@@ -160,6 +171,91 @@ fn dots(w: &[f32], cols: &[f32], k: usize, off: usize, out: &mut [f32]) {
         return;
     }
     dots_generic(w, cols, k, off, out);
+}
+
+/// [`dots`] for two weight rows at once: each column block is loaded once for both rows, and
+/// two weight streams keep more memory requests in flight.
+fn dots2(w: [&[f32]; 2], cols: &[f32], k: usize, off: usize, out: [&mut [f32]; 2]) {
+    let n = out[0].len();
+    assert!(w[0].len() == w[1].len() && out[1].len() == n);
+    assert!(off + w[0].len() <= k && cols.len() >= n * k);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA, checked just above; the bounds were asserted.
+        unsafe { dots2_avx2(w, cols, k, off, out) };
+        return;
+    }
+    let [o0, o1] = out;
+    dots_generic(w[0], cols, k, off, o0);
+    dots_generic(w[1], cols, k, off, o1);
+}
+
+/// Two rows × four columns of accumulators, eight lanes each; the weight streams are
+/// prefetched a few cache lines ahead.
+///
+/// # Safety
+/// As [`dots_avx2`], for both rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dots2_avx2(w: [&[f32]; 2], cols: &[f32], k: usize, off: usize, out: [&mut [f32]; 2]) {
+    use std::arch::x86_64::*;
+    let [o0, o1] = out;
+    let n = o0.len();
+    let len = w[0].len();
+    let full = len / 8 * 8;
+    let (w0, w1) = (w[0].as_ptr(), w[1].as_ptr());
+    let mut c = 0;
+    while c + 4 <= n {
+        let col = |q: usize| &cols[(c + q) * k + off..][..len];
+        let p = [
+            col(0).as_ptr(),
+            col(1).as_ptr(),
+            col(2).as_ptr(),
+            col(3).as_ptr(),
+        ];
+        let mut a = [_mm256_setzero_ps(); 8];
+        let mut i = 0;
+        while i < full {
+            // SAFETY: i + 8 <= full <= len and every pointer starts a slice of `len` floats;
+            // prefetches never fault.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(w0.wrapping_add(i + 128).cast());
+                _mm_prefetch::<_MM_HINT_T0>(w1.wrapping_add(i + 128).cast());
+                let x0 = _mm256_loadu_ps(w0.add(i));
+                let x1 = _mm256_loadu_ps(w1.add(i));
+                for q in 0..4 {
+                    let v = _mm256_loadu_ps(p[q].add(i));
+                    a[q] = _mm256_fmadd_ps(x0, v, a[q]);
+                    a[4 + q] = _mm256_fmadd_ps(x1, v, a[4 + q]);
+                }
+            }
+            i += 8;
+        }
+        for q in 0..4 {
+            let cq = col(q);
+            let mut lanes = [0f32; 8];
+            // SAFETY: `lanes` holds eight f32.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), a[q]) };
+            let mut s0: f32 = lanes.iter().sum();
+            // SAFETY: as above.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), a[4 + q]) };
+            let mut s1: f32 = lanes.iter().sum();
+            for j in full..len {
+                s0 = w[0][j].mul_add(cq[j], s0);
+                s1 = w[1][j].mul_add(cq[j], s1);
+            }
+            o0[c + q] += s0;
+            o1[c + q] += s1;
+        }
+        c += 4;
+    }
+    if c < n {
+        // SAFETY: the caller's guarantees hold for the remaining columns.
+        unsafe {
+            dots_avx2(w[0], &cols[c * k..], k, off, &mut o0[c..]);
+            dots_avx2(w[1], &cols[c * k..], k, off, &mut o1[c..]);
+        }
+    }
 }
 
 /// The AVX2 kernel: four columns per pass over the weight block, two accumulators per column

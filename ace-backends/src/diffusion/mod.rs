@@ -10,6 +10,7 @@
 
 pub mod config;
 pub mod conv1d;
+pub mod conv2d;
 pub mod encoder;
 pub mod fixtures;
 pub mod normalize;

@@ -2,6 +2,7 @@
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 use ace_core::{Error, Result};
 use candle_core::{DType, Device, IndexOp, Tensor};
@@ -64,6 +65,11 @@ struct Step {
     state: Tensor,
     /// One (1, 3, H, W) per camera.
     images: Vec<Tensor>,
+    /// The encoder's features per camera, (1, 2K) each, once computed. The encoders are
+    /// per-sample functions in eval mode, so an observation is encoded once however many
+    /// inferences see it: the first one's repeats share it, and in ACE's loop (one inference
+    /// per `act`) the previous observation was encoded by the previous inference.
+    features: Arc<OnceLock<Vec<Tensor>>>,
 }
 
 /// The loaded policy with LeRobot's observation and action queues.
@@ -316,7 +322,11 @@ impl DiffusionPolicy {
                 .map_err(tensor_err(name))?;
             images.push(self.pre.apply(name, FeatureType::Visual, &t, false)?);
         }
-        let step = Step { state, images };
+        let step = Step {
+            state,
+            images,
+            features: Arc::new(OnceLock::new()),
+        };
         while self.obs.len() + 1 < self.cfg.n_obs_steps {
             self.obs.push_back(step.clone());
         }
@@ -413,18 +423,42 @@ impl DiffusionPolicy {
             ));
         }
         let err = tensor_err("encoding observations");
-        let mut per_camera = Vec::with_capacity(self.images.len());
-        for cam in 0..self.images.len() {
-            let batch: Vec<&Tensor> = self.obs.iter().map(|s| &s.images[cam]).collect();
-            let x = Tensor::cat(&batch, 0).map_err(&err)?;
-            per_camera.push(self.encoder(cam).forward(&x).map_err(&err)?);
+        // distinct queued observations not encoded yet (repeats share one `features` cell)
+        let mut todo: Vec<&Step> = Vec::new();
+        for step in &self.obs {
+            if step.features.get().is_none()
+                && !todo
+                    .iter()
+                    .any(|t| Arc::ptr_eq(&t.features, &step.features))
+            {
+                todo.push(step);
+            }
+        }
+        if !todo.is_empty() {
+            let mut per_camera = Vec::with_capacity(self.images.len());
+            for cam in 0..self.images.len() {
+                let batch: Vec<&Tensor> = todo.iter().map(|s| &s.images[cam]).collect();
+                let x = Tensor::cat(&batch, 0).map_err(&err)?;
+                per_camera.push(self.encoder(cam).forward(&x).map_err(&err)?);
+            }
+            for (i, step) in todo.iter().enumerate() {
+                let feats = per_camera
+                    .iter()
+                    .map(|f| f.i(i..i + 1))
+                    .collect::<candle_core::Result<Vec<_>>>()
+                    .map_err(&err)?;
+                // `todo` holds each unfilled cell once, so this set cannot find it filled
+                let _ = step.features.set(feats);
+            }
         }
         let mut parts = Vec::new();
-        for (s, step) in self.obs.iter().enumerate() {
+        for step in &self.obs {
             parts.push(step.state.clone());
-            for feats in &per_camera {
-                parts.push(feats.i(s..s + 1).map_err(&err)?);
-            }
+            let feats = step
+                .features
+                .get()
+                .ok_or_else(|| Error::unexpected("an observation was left unencoded"))?;
+            parts.extend(feats.iter().cloned());
         }
         Tensor::cat(&parts, 1).map_err(&err)
     }

@@ -5,7 +5,9 @@
 //! With `use_group_norm` every BatchNorm2d is a `GroupNorm(C / 16, C)` under the same names.
 
 use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, GroupNorm, VarBuilder};
+use candle_nn::{BatchNorm, GroupNorm, VarBuilder};
+
+use super::conv2d::Conv2dLayer;
 
 /// BatchNorm (running statistics, eval mode) or GroupNorm.
 #[derive(Debug, Clone)]
@@ -32,22 +34,17 @@ impl Norm {
     }
 }
 
-fn conv(cin: usize, cout: usize, k: usize, stride: usize, vb: VarBuilder) -> Result<Conv2d> {
-    let cfg = Conv2dConfig {
-        padding: k / 2,
-        stride,
-        ..Default::default()
-    };
-    candle_nn::conv2d_no_bias(cin, cout, k, cfg, vb)
+fn conv(cin: usize, cout: usize, k: usize, stride: usize, vb: VarBuilder) -> Result<Conv2dLayer> {
+    Conv2dLayer::load(cin, cout, k, stride, vb)
 }
 
 #[derive(Debug, Clone)]
 struct BasicBlock {
-    conv1: Conv2d,
+    conv1: Conv2dLayer,
     bn1: Norm,
-    conv2: Conv2d,
+    conv2: Conv2dLayer,
     bn2: Norm,
-    downsample: Option<(Conv2d, Norm)>,
+    downsample: Option<(Conv2dLayer, Norm)>,
 }
 
 impl BasicBlock {
@@ -83,7 +80,7 @@ impl BasicBlock {
 /// The ResNet18 feature extractor: (B, 3, H, W) → (B, 512, ⌈H/32⌉, ⌈W/32⌉).
 #[derive(Debug, Clone)]
 pub struct ResNet18 {
-    conv1: Conv2d,
+    conv1: Conv2dLayer,
     bn1: Norm,
     blocks: Vec<BasicBlock>,
 }
