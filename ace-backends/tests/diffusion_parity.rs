@@ -3,7 +3,7 @@
 //! Fixtures come from `tools/lerobot/make_diffusion_fixtures.py`: three small checkpoints saved
 //! by LeRobot (GroupNorm with one mask camera and a crop; BatchNorm with two cameras and sample
 //! prediction; one encoder shared by two cameras with linear betas, no clipping and bias-only
-//! FiLM), and what LeRobot's `select_action` returned over 10 control steps with fixed noise,
+//! FiLM; torchvision's antialiased resize followed by a crop from `crop_ratio`), and what LeRobot's `select_action` returned over 10 control steps with fixed noise,
 //! for DDIM-10 and DDPM-100. The weights are regenerated from the manifest's rule.
 #![cfg(feature = "candle")]
 
@@ -197,6 +197,11 @@ fn groupnorm_mask_camera_with_crop_matches_lerobot() {
 #[test]
 fn batchnorm_two_cameras_sample_prediction_matches_lerobot() {
     check_variant("bn2");
+}
+
+#[test]
+fn resize_then_crop_ratio_matches_lerobot() {
+    check_variant("resize");
 }
 
 #[test]

@@ -198,12 +198,9 @@ fn unsupported_options_are_named() {
     );
 
     let dir = checkpoint("gn1");
-    edit_config(
-        dir.path(),
-        "\"resize_shape\": null",
-        "\"resize_shape\": [48, 48]",
-    );
-    assert!(load_err(dir.path()).contains("key `resize_shape`"));
+    edit_config(dir.path(), "\"crop_ratio\": 1.0", "\"crop_ratio\": 1.5");
+    let e = load_err(dir.path());
+    assert!(e.contains("key `crop_ratio`: 1.5 is not in (0, 1]"), "{e}");
 
     let dir = checkpoint("gn1");
     edit_config(

@@ -111,6 +111,12 @@ VARIANTS = {
                  use_group_norm=True, use_separate_rgb_encoder_per_camera=False,
                  beta_schedule="linear", clip_sample=False, use_film_scale_modulation=False,
                  crop_shape=None)),
+    # Resize (torchvision's antialiased bilinear) then a crop from crop_ratio, DDIM-trained.
+    "resize": dict(
+        cams={"observation.images.front": (3, 48, 64)}, state=6, action=6,
+        cfg=dict(horizon=16, n_obs_steps=2, n_action_steps=8, down_dims=(16, 32),
+                 diffusion_step_embed_dim=16, spatial_softmax_num_keypoints=8,
+                 use_group_norm=True, resize_shape=(40, 56), crop_ratio=0.9)),
     # Real size (pusht-like, no crop) for the benchmark; never committed.
     "real": dict(
         cams={"observation.images.mask": (3, 96, 96)}, state=6, action=6,
@@ -299,7 +305,7 @@ def main():
     ap.add_argument("--keep-model", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    for name in args.variant or ["gn1", "bn2", "shared"]:
+    for name in args.variant or ["gn1", "bn2", "shared", "resize"]:
         make_variant(name, args.out_dir, args.keep_model or name == "real")
 
 

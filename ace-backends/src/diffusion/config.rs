@@ -109,7 +109,7 @@ pub struct DiffusionConfig {
     pub normalization_mapping: BTreeMap<String, NormMode>,
     /// Only `resnet18` is implemented.
     pub vision_backbone: String,
-    /// Resize before the crop (`None`: no resize).
+    /// Resize (bilinear, antialiased, as torchvision) before the crop (`None`: no resize).
     #[serde(default)]
     pub resize_shape: Option<[usize; 2]>,
     /// Crop ratio; LeRobot turns it into `crop_shape` when `resize_shape` is set.
@@ -262,12 +262,16 @@ impl DiffusionConfig {
                 self.vision_backbone
             ));
         }
-        if self.resize_shape.is_some() {
-            return Err(
-                "key `resize_shape`: resizing inside the encoder is not supported; save images \
-                 at the checkpoint's input size (resize_shape = null)"
-                    .into(),
-            );
+        if let Some(r) = self.resize_shape
+            && r.contains(&0)
+        {
+            return Err(format!("key `resize_shape`: {r:?} has a zero side"));
+        }
+        if !(self.crop_ratio > 0.0 && self.crop_ratio <= 1.0) {
+            return Err(format!(
+                "key `crop_ratio`: {} is not in (0, 1]",
+                self.crop_ratio
+            ));
         }
         if self.input_features.contains_key(ENV_STATE) {
             return Err(format!(
@@ -390,12 +394,12 @@ impl DiffusionConfig {
         self.output_features.get(ACTION).map_or(0, |f| f.shape[0])
     }
 
-    /// The image size the backbone sees (after the crop).
+    /// The image size the backbone sees (after the resize and the crop).
     pub fn encoder_input_hw(&self) -> (usize, usize) {
         let (_, f) = self.image_features()[0];
-        match self.crop_shape {
-            Some([h, w]) => (h, w),
-            None => (f.shape[1], f.shape[2]),
+        match (self.crop_shape, self.resize_shape) {
+            (Some([h, w]), _) | (None, Some([h, w])) => (h, w),
+            (None, None) => (f.shape[1], f.shape[2]),
         }
     }
 

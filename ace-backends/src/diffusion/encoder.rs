@@ -1,4 +1,4 @@
-//! LeRobot's `DiffusionRgbEncoder`: centre crop → ResNet18 → SpatialSoftmax → Linear → ReLU.
+//! LeRobot's `DiffusionRgbEncoder`: resize → centre crop → ResNet18 → SpatialSoftmax → Linear → ReLU.
 
 use candle_core::{D, Module, Result, Tensor};
 use candle_nn::{Conv2d, Linear, VarBuilder};
@@ -47,6 +47,7 @@ impl SpatialSoftmax {
 /// One camera's encoder.
 #[derive(Debug, Clone)]
 pub struct RgbEncoder {
+    resize: Option<(usize, usize)>,
     crop: Option<(usize, usize)>,
     backbone: ResNet18,
     pool: SpatialSoftmax,
@@ -54,16 +55,19 @@ pub struct RgbEncoder {
 }
 
 impl RgbEncoder {
-    /// Loads `backbone`, `pool` and `out` under `vb` for images of `crop` (or the full image).
+    /// Loads `backbone`, `pool` and `out` under `vb` for images resized to `resize` (when
+    /// set) and then centre-cropped to `crop` (when set).
     pub fn load(
         group_norm: bool,
         keypoints: usize,
         input_hw: (usize, usize),
+        resize: Option<(usize, usize)>,
         crop: Option<(usize, usize)>,
         vb: VarBuilder,
     ) -> Result<Self> {
-        let (h, w) = crop.unwrap_or(input_hw);
+        let (h, w) = crop.or(resize).unwrap_or(input_hw);
         Ok(RgbEncoder {
+            resize,
             crop,
             backbone: ResNet18::load(group_norm, vb.pp("backbone"))?,
             pool: SpatialSoftmax::load(keypoints, ResNet18::output_hw(h, w), vb.pp("pool"))?,
@@ -85,7 +89,11 @@ impl RgbEncoder {
 
     /// (B, 3, H, W) normalised images → the backbone's feature maps (for parity checks).
     pub fn backbone_features(&self, x: &Tensor) -> Result<Tensor> {
-        self.backbone.forward(&self.center_crop(x)?)
+        let x = match self.resize {
+            Some((h, w)) => super::resize::resize_bilinear_antialias(x, h, w)?,
+            None => x.clone(),
+        };
+        self.backbone.forward(&self.center_crop(&x)?)
     }
 
     /// (B, 3, H, W) normalised images → (B, 2K) features.

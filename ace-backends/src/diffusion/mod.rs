@@ -15,6 +15,7 @@ pub mod encoder;
 pub mod fixtures;
 pub mod normalize;
 pub mod policy;
+pub mod resize;
 pub mod resnet;
 pub mod scheduler;
 pub mod unet;

@@ -192,11 +192,13 @@ impl DiffusionPolicy {
         let (_, f0) = &images[0];
         let input_hw = (f0.shape[1], f0.shape[2]);
         let crop = cfg.crop_shape.map(|[h, w]| (h, w));
+        let resize = cfg.resize_shape.map(|[h, w]| (h, w));
         let enc = |vb: VarBuilder| {
             RgbEncoder::load(
                 cfg.use_group_norm,
                 cfg.spatial_softmax_num_keypoints,
                 input_hw,
+                resize,
                 crop,
                 vb,
             )
