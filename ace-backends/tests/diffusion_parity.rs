@@ -35,17 +35,7 @@ fn recorded(dir: &Path) -> HashMap<String, Tensor> {
 }
 
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-    assert_eq!(a.dims(), b.dims(), "shapes differ");
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    fixtures::max_abs_diff(a, b).unwrap()
 }
 
 /// Observation `t` as a camera would give it: uint8 HWC → CHW in [0, 1].

@@ -9,8 +9,8 @@ use ace_backends::diffusion::{DiffusionPolicy, LoadOptions, Observation, Schedul
 use ace_backends::policy_io::{self, Units};
 use ace_core::testkit::{FakeCamera, FakeWorld, behavior};
 use ace_core::{
-    ArmInfo, BinaryMask, BuildContext, Camera, ErrorKind, GoalMask, JointLimits, JointState,
-    PolicyInput, Registry, Slot, SlotConfig,
+    ArmInfo, BinaryMask, BuildContext, Camera, ErrorKind, GoalMask, JointState, PolicyInput,
+    Registry, Slot, SlotConfig,
 };
 
 fn checkpoint(variant: &str) -> tempfile::TempDir {
@@ -22,29 +22,9 @@ fn checkpoint(variant: &str) -> tempfile::TempDir {
     tmp
 }
 
+/// The SO-101's joint layout (5 joints + gripper), from the test kit's recording arm.
 fn so101() -> ArmInfo {
-    let joints = [
-        "shoulder_pan",
-        "shoulder_lift",
-        "elbow_flex",
-        "wrist_flex",
-        "wrist_roll",
-    ]
-    .iter()
-    .map(|n| JointLimits {
-        name: n.to_string(),
-        min: -3.0,
-        max: 3.0,
-        max_step: None,
-    })
-    .collect();
-    ArmInfo {
-        kind: "test".into(),
-        joints,
-        has_gripper: true,
-        control_period: Duration::from_millis(33),
-        realtime: false,
-    }
+    ace_core::Arm::info(&ace_core::testkit::RecordingArm::new(None))
 }
 
 fn joints() -> JointState {

@@ -16,8 +16,8 @@ use ace_backends::onnx::{
 };
 use ace_core::testkit::{FakeCamera, FakeWorld, behavior};
 use ace_core::{
-    ArmInfo, BuildContext, Camera, ErrorKind, Frame, GoalMask, GroundQuery, Grounder, JointLimits,
-    JointState, PixelPoint, PolicyInput, Registry, Slot, SlotConfig, VaPolicy,
+    ArmInfo, BuildContext, Camera, ErrorKind, Frame, GoalMask, GroundQuery, Grounder, JointState,
+    PixelPoint, PolicyInput, Registry, Slot, SlotConfig, VaPolicy,
 };
 
 const TOL: f32 = 1e-5;
@@ -91,29 +91,9 @@ async fn sam_frame(sequence: u64) -> Frame {
     frame
 }
 
+/// The SO-101's joint layout (5 joints + gripper), from the test kit's recording arm.
 fn so101() -> ArmInfo {
-    let joints = [
-        "shoulder_pan",
-        "shoulder_lift",
-        "elbow_flex",
-        "wrist_flex",
-        "wrist_roll",
-    ]
-    .iter()
-    .map(|n| JointLimits {
-        name: n.to_string(),
-        min: -3.0,
-        max: 3.0,
-        max_step: None,
-    })
-    .collect();
-    ArmInfo {
-        kind: "test".into(),
-        joints,
-        has_gripper: true,
-        control_period: Duration::from_millis(33),
-        realtime: false,
-    }
+    ace_core::Arm::info(&ace_core::testkit::RecordingArm::new(None))
 }
 
 fn policy_mask() -> GoalMask {

@@ -364,16 +364,7 @@ mod tests {
     use candle_core::Module;
 
     fn close(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar()
-            .unwrap()
+        crate::diffusion::fixtures::max_abs_diff(a, b).unwrap()
     }
 
     fn rand(shape: &[usize], seed: u64) -> Tensor {

@@ -139,16 +139,7 @@ mod tests {
             };
             let got = ours.forward(&x).unwrap();
             assert_eq!(got.dims(), want.dims());
-            let d: f32 = (got - want)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let d = crate::diffusion::fixtures::max_abs_diff(&got, &want).unwrap();
             assert!(d < 1e-5, "k{k} s{s}: {d}");
         }
     }

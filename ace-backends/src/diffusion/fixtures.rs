@@ -161,3 +161,14 @@ pub fn materialize(src: &Path, dst: &Path) -> Result<()> {
     let (h, w) = cfg.encoder_input_hw();
     write_model(dst, super::resnet::ResNet18::output_hw(h, w))
 }
+
+/// The largest absolute difference between two tensors of the same shape (parity checks).
+///
+/// # Errors
+/// A candle error when the shapes differ.
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    if a.dims() != b.dims() {
+        candle_core::bail!("shapes differ: {:?} vs {:?}", a.dims(), b.dims());
+    }
+    (a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()
+}
