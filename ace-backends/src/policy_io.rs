@@ -6,7 +6,9 @@
 //! Images are CHW `f32` in `[0, 1]` (what LeRobot's camera pipeline hands the normaliser); the
 //! goal mask becomes such an image: pick pixels 127/255 ≈ 0.5, place pixels 1.0, the rest 0.
 
-use ace_core::{Error, Frame, GoalMask, JointCommand, JointState, Result};
+use std::time::Duration;
+
+use ace_core::{ActionChunk, ArmInfo, Error, Frame, GoalMask, JointCommand, JointState, Result};
 use serde::Deserialize;
 
 /// The units of `observation.state` and `action` in a checkpoint.
@@ -81,6 +83,62 @@ pub fn command_from_action(
     let gripper =
         has_gripper.then(|| (f64::from(action[n_joints]) / units.gripper_scale()).clamp(0.0, 1.0));
     Ok(JointCommand { positions, gripper })
+}
+
+/// A primitive's action budget: the actions the engine reported executed (it runs a prefix of
+/// each chunk, receding horizon) against an optional limit. A learned policy cannot tell when a
+/// primitive is over, so the chunk that reaches the limit carries `done_hint`.
+#[derive(Debug, Clone, Default)]
+pub struct ActionBudget {
+    limit: Option<usize>,
+    executed: usize,
+}
+
+impl ActionBudget {
+    /// A budget of `limit` executed actions per primitive (`None`: no limit).
+    pub fn new(limit: Option<usize>) -> Self {
+        ActionBudget { limit, executed: 0 }
+    }
+
+    /// A new primitive.
+    pub fn reset(&mut self) {
+        self.executed = 0;
+    }
+
+    /// Counts what ran of the previous chunk and returns how many actions the next one may
+    /// hold: `None` without a limit, `Some(0)` once the budget is used up.
+    pub fn record(&mut self, executed_last: usize) -> Option<usize> {
+        self.executed += executed_last;
+        self.limit.map(|m| m.saturating_sub(self.executed))
+    }
+}
+
+/// An action chunk from model rows in `units`: at most `remaining` of them (see
+/// [`ActionBudget::record`]), `done_hint` set when they use the budget up.
+///
+/// # Errors
+/// As [`command_from_action`], with the row's index as context `step`.
+pub fn chunk_from_rows<'a>(
+    rows: impl IntoIterator<Item = &'a [f32]>,
+    remaining: Option<usize>,
+    arm: &ArmInfo,
+    units: Units,
+    dt: Duration,
+) -> Result<ActionChunk> {
+    let actions = rows
+        .into_iter()
+        .take(remaining.unwrap_or(usize::MAX))
+        .enumerate()
+        .map(|(t, row)| {
+            command_from_action(row, arm.joints.len(), arm.has_gripper, units)
+                .map_err(|e| e.with_context("step", t))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(ActionChunk {
+        done_hint: remaining.is_some_and(|r| actions.len() >= r),
+        actions,
+        dt,
+    })
 }
 
 /// The goal mask as a `channels`×`height`×`width` image in `[0, 1]` (value / 255), resized with

@@ -18,7 +18,7 @@ use serde::Deserialize;
 
 use super::config::SchedulerKind;
 use super::policy::{DiffusionPolicy, LoadOptions, Observation};
-use crate::policy_io::{self, Units};
+use crate::policy_io::{self, ActionBudget, Units};
 
 /// The `[policy]` table for `kind = "diffusion"`.
 #[derive(Debug, Clone, Deserialize)]
@@ -103,7 +103,7 @@ pub fn parse_device(name: &str) -> Result<Device> {
 pub struct DiffusionVaPolicy {
     inner: Arc<Mutex<DiffusionPolicy>>,
     cfg: DiffusionVaConfig,
-    executed: usize,
+    budget: ActionBudget,
 }
 
 impl DiffusionVaPolicy {
@@ -127,8 +127,8 @@ impl DiffusionVaPolicy {
         let policy = DiffusionPolicy::load(&cfg.checkpoint, &opts)?;
         Ok(DiffusionVaPolicy {
             inner: Arc::new(Mutex::new(policy)),
+            budget: ActionBudget::new(Some(cfg.max_actions)),
             cfg,
-            executed: 0,
         })
     }
 
@@ -166,7 +166,7 @@ impl VaPolicy for DiffusionVaPolicy {
     }
 
     async fn reset(&mut self) -> Result<()> {
-        self.executed = 0;
+        self.budget.reset();
         self.inner
             .lock()
             .map_err(|_| Error::unexpected("diffusion policy lock poisoned"))?
@@ -175,6 +175,11 @@ impl VaPolicy for DiffusionVaPolicy {
     }
 
     async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk> {
+        let dt = Duration::from_millis(self.cfg.dt_ms);
+        let remaining = self.budget.record(input.executed);
+        if remaining == Some(0) {
+            return policy_io::chunk_from_rows([], remaining, input.arm, self.cfg.units, dt);
+        }
         let obs = {
             let policy = self
                 .inner
@@ -193,22 +198,12 @@ impl VaPolicy for DiffusionVaPolicy {
         })
         .await
         .map_err(|e| Error::unexpected(format!("diffusion inference task: {e}")))??;
-        let n_joints = input.arm.joints.len();
-        // the engine reports how much of the previous chunk ran (receding horizon): the budget
-        // counts executed actions, not emitted ones
-        self.executed += input.executed;
-        let remaining = self.cfg.max_actions.saturating_sub(self.executed);
-        let actions = rows
-            .iter()
-            .take(remaining)
-            .map(|row| {
-                policy_io::command_from_action(row, n_joints, input.arm.has_gripper, self.cfg.units)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(ActionChunk {
-            done_hint: actions.len() >= remaining,
-            actions,
-            dt: Duration::from_millis(self.cfg.dt_ms),
-        })
+        policy_io::chunk_from_rows(
+            rows.iter().map(Vec::as_slice),
+            remaining,
+            input.arm,
+            self.cfg.units,
+            dt,
+        )
     }
 }

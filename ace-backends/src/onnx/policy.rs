@@ -10,7 +10,7 @@ use serde::{Deserialize, Deserializer};
 
 use super::model::{OnnxModel, TensorData};
 use super::{blocking, runtime};
-use crate::policy_io::{self, Units};
+use crate::policy_io::{self, ActionBudget, Units};
 
 const WHAT: &str = "[policy] kind = \"onnx\" model";
 
@@ -251,8 +251,8 @@ impl Loaded {
 pub struct OnnxPolicy {
     cfg: std::sync::Arc<OnnxPolicyConfig>,
     loaded: Option<Loaded>,
-    /// Actions executed in this primitive so far.
-    done_steps: usize,
+    /// The primitive's executed actions against `max_steps`.
+    budget: ActionBudget,
 }
 
 impl OnnxPolicy {
@@ -263,9 +263,9 @@ impl OnnxPolicy {
     pub fn new(cfg: OnnxPolicyConfig) -> Result<Self> {
         cfg.check()?;
         Ok(OnnxPolicy {
+            budget: ActionBudget::new(cfg.max_steps),
             cfg: std::sync::Arc::new(cfg),
             loaded: None,
-            done_steps: 0,
         })
     }
 
@@ -304,26 +304,18 @@ impl VaPolicy for OnnxPolicy {
     }
 
     async fn reset(&mut self) -> Result<()> {
-        self.done_steps = 0;
+        self.budget.reset();
         Ok(())
     }
 
     async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk> {
-        self.done_steps += input.executed;
-        let remaining = self
-            .cfg
-            .max_steps
-            .map(|m| m.saturating_sub(self.done_steps));
+        let remaining = self.budget.record(input.executed);
         let dt = match self.cfg.dt_ms {
             Some(ms) => Duration::from_secs_f64(ms / 1000.0),
             None => input.arm.control_period.max(Duration::from_millis(1)),
         };
         if remaining == Some(0) {
-            return Ok(ActionChunk {
-                actions: Vec::new(),
-                dt,
-                done_hint: true,
-            });
+            return policy_io::chunk_from_rows([], remaining, input.arm, self.cfg.units, dt);
         }
         let cfg = self.cfg.clone();
         let loaded = self.loaded.take();
@@ -346,28 +338,10 @@ impl VaPolicy for OnnxPolicy {
         .await?;
         self.loaded = loaded;
         let (steps, width, data) = result?;
-        let n_joints = input.arm.joints.len();
-        let mut n = steps.min(self.cfg.n_action_steps.unwrap_or(steps));
-        if let Some(r) = remaining {
-            n = n.min(r);
-        }
-        let actions = data
-            .chunks_exact(width)
-            .take(n)
-            .enumerate()
-            .map(|(t, row)| {
-                policy_io::command_from_action(row, n_joints, input.arm.has_gripper, self.cfg.units)
-                    .map_err(|e| {
-                        e.with_context("model", self.cfg.model.display())
-                            .with_context("step", t)
-                    })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(ActionChunk {
-            done_hint: remaining.is_some_and(|r| n >= r),
-            actions,
-            dt,
-        })
+        let n = steps.min(self.cfg.n_action_steps.unwrap_or(steps));
+        let rows = data.chunks_exact(width).take(n);
+        policy_io::chunk_from_rows(rows, remaining, input.arm, self.cfg.units, dt)
+            .map_err(|e| e.with_context("model", self.cfg.model.display()))
     }
 }
 
