@@ -93,6 +93,16 @@ pub(crate) fn line(e: &Event) -> Option<String> {
             "decision: {} (retries {retries}, repairs {repairs}, replans {replans})",
             decision.name()
         ),
+        EventKind::Rechecked { checked, reopened } => {
+            let mut s = format!(
+                "recheck: {} of {checked} done step(s) still hold",
+                checked - reopened.len()
+            );
+            for (step, why) in reopened {
+                s.push_str(&format!("\n          reopened {step}: {why}"));
+            }
+            s
+        }
         EventKind::UserMessage { text } => format!("user: {text}"),
         EventKind::ArmStopped { reason } => format!("arm stopped ({reason})"),
         EventKind::TaskFinished { status } => format!("finished: {status:?}"),

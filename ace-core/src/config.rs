@@ -164,6 +164,9 @@ pub struct EngineConfig {
     pub track_every: u32,
     /// Consecutive lost frames during execution before the step counts as target lost.
     pub lost_frames: u32,
+    /// Times one step may be found undone by a later observation and run again before the
+    /// task aborts.
+    pub max_reopens: u32,
     /// Pacing of perception and control.
     pub sync: SyncMode,
     /// Dialogue turns kept for the planner.
@@ -188,6 +191,7 @@ impl Default for EngineConfig {
             execute_horizon: 8,
             track_every: 1,
             lost_frames: 10,
+            max_reopens: 2,
             sync: SyncMode::Auto,
             dialogue_turns: 20,
             planner_timeout_s: 120.0,
@@ -258,6 +262,32 @@ const TOP_LEVEL: [&str; 10] = [
 ];
 
 impl StackConfig {
+    /// A fingerprint of what the stack does to the world: every slot but `[approval]` (who
+    /// reviews may change between a run and its resume) and the `[engine]` table, as a
+    /// 64-bit FNV-1a hash over their canonical TOML, in hex. Stable across processes and
+    /// builds; journaled so that a resume on another stack is refused.
+    pub fn fingerprint(&self) -> String {
+        let mut text = String::new();
+        for slot in &self.slots {
+            if slot.slot == Slot::Approval {
+                continue;
+            }
+            text.push_str(&format!(
+                "[{}] kind = {:?}\n{}\n",
+                slot.slot,
+                slot.kind,
+                toml::to_string(&slot.keys).unwrap_or_default()
+            ));
+        }
+        text.push_str(&toml::to_string(&self.engine).unwrap_or_default());
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in text.bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+
     /// Reads and parses a stack file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();

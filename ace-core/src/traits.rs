@@ -507,7 +507,22 @@ pub trait MemoryStore: Send + Sync {
     ///
     /// # Behavior
     /// - A torn last line (a crash mid-write) is dropped, not an error.
+    /// - A record that cannot be read, or a gap or repeat in the store's own numbering, is an
+    ///   error naming where it is.
     async fn load(&self, task: &TaskId) -> Result<Vec<Record>>;
+
+    /// Claims a task's journal for this store (this process) until the store is dropped.
+    ///
+    /// # Behavior
+    /// - Called by the engine before it writes; `append` may claim implicitly.
+    /// - Fails with [`ErrorKind::NotReady`](crate::error::ErrorKind::NotReady), naming the
+    ///   holder, while another process holds the task; two runs never write one journal.
+    /// - Repairs what a crash left (a torn last line) before anything is appended.
+    /// - The default (stores whose journals live in one process) claims nothing.
+    async fn claim(&self, task: &TaskId) -> Result<()> {
+        let _ = task;
+        Ok(())
+    }
 
     /// Stores a side file (a mask PNG, an overlay) for people to look at.
     ///

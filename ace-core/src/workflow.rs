@@ -262,6 +262,23 @@ impl Workflow {
             }));
     }
 
+    /// A done step found undone: it is pending again and moves to the cursor, before the steps
+    /// that were pending. Reopening several steps latest first keeps their order. Errors when
+    /// `step_id` is not a done step.
+    pub fn reopen(&mut self, step_id: &str) -> Result<()> {
+        let at = self
+            .steps
+            .iter()
+            .position(|s| s.status == StepStatus::Done && s.goal.id == step_id)
+            .ok_or_else(|| Error::unexpected(format!("step `{step_id}` is not a done step")))?;
+        let mut step = self.steps.remove(at);
+        step.status = StepStatus::Pending;
+        // Done steps sit before the cursor; removing one moves the cursor back by one.
+        self.cursor = self.cursor.saturating_sub(1);
+        self.steps.insert(self.cursor, step);
+        Ok(())
+    }
+
     fn skip_superseded(&mut self) {
         while self
             .steps
@@ -310,5 +327,23 @@ mod tests {
             ["a", "x", "y"]
         );
         assert!(w.advance().is_err());
+    }
+
+    #[test]
+    fn reopened_steps_run_again_in_order_before_pending_ones() {
+        let mut w = Workflow::new(vec![g("a"), g("b"), g("c"), g("d")]);
+        for _ in 0..3 {
+            w.advance().unwrap();
+        }
+        // Latest first, as the engine reopens.
+        w.reopen("c").unwrap();
+        w.reopen("a").unwrap();
+        assert_eq!(ids(&w), ["a", "c", "d"]);
+        assert_eq!(w.done().map(|s| s.id.as_str()).collect::<Vec<_>>(), ["b"]);
+        assert!(w.reopen("d").is_err(), "only done steps reopen");
+        for _ in 0..3 {
+            w.advance().unwrap();
+        }
+        assert!(w.is_finished());
     }
 }

@@ -323,7 +323,7 @@ async fn hardware_fault_aborts_with_the_arm_stopped() {
 }
 
 #[tokio::test(start_paused = true)]
-async fn ctrl_c_stops_the_arm_and_closes_the_journal() {
+async fn ctrl_c_stops_the_arm_and_journals_an_interruption() {
     let world = FakeWorld::number_cubes();
     let arm = RecordingArm::new(Some(world.clone()));
     let record = arm.record();
@@ -346,13 +346,9 @@ async fn ctrl_c_stops_the_arm_and_closes_the_journal() {
     assert!(record.lock().unwrap().stops >= 1, "stop() was called");
     assert!(record.lock().unwrap().sent.is_empty());
     let journal = store.load(&TaskId::new("ctrl-c")).await.unwrap();
+    // Not final: the task can be resumed.
     assert!(
-        matches!(
-            journal.last(),
-            Some(ace_core::Record::TaskFinished {
-                status: TaskStatus::Aborted { .. }
-            })
-        ),
+        matches!(journal.last(), Some(ace_core::Record::Interrupted { reason }) if reason == "cancelled"),
         "{:?}",
         journal.last()
     );

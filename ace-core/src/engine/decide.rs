@@ -91,6 +91,7 @@ mod tests {
             retries: cfg.max_retries,
             repairs: cfg.max_repairs,
             rejections: cfg.max_rejections,
+            reopens: 0,
         };
         let d = |o: &Outcome, a: &Attempts, r: u32| decide(o, a, r, &cfg);
         assert_eq!(

@@ -120,6 +120,14 @@ pub enum EventKind {
         /// Revisions used in the task.
         replans: u32,
     },
+    /// A fresh observation was compared with every done step (on resume, and before the task
+    /// may succeed).
+    Rechecked {
+        /// Done steps checked.
+        checked: usize,
+        /// Steps found undone, with what the observation showed; they run again.
+        reopened: Vec<(String, String)>,
+    },
     /// The user said something while the task ran.
     UserMessage {
         /// What they said.
@@ -164,9 +172,12 @@ pub struct RunSummary {
     pub corrections: u32,
     /// Control ticks in all.
     pub ticks: u64,
-    /// Wall time of the run.
+    /// Wall time of the run, seconds.
+    #[serde(rename = "wall_s", with = "secs")]
     pub wall: Duration,
-    /// Wall time per stage (plan, survey, ground, review, track, execute, verify).
+    /// Wall time per stage (plan, survey, ground, review, track, execute, verify, recheck),
+    /// seconds.
+    #[serde(rename = "stage_time_s", with = "secs_map")]
     pub stage_time: BTreeMap<String, Duration>,
     /// Every execution report, oldest first.
     pub reports: Vec<StepReport>,
@@ -176,5 +187,49 @@ impl RunSummary {
     /// Whether the task succeeded.
     pub fn success(&self) -> bool {
         self.status == TaskStatus::Succeeded
+    }
+}
+
+/// Durations as seconds (a number) on the wire, for scripts.
+mod secs {
+    use std::time::Duration;
+
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(d.as_secs_f64())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
+        let v = f64::deserialize(d)?;
+        Duration::try_from_secs_f64(v).map_err(serde::de::Error::custom)
+    }
+}
+
+/// A map of durations as seconds.
+mod secs_map {
+    use std::collections::BTreeMap;
+    use std::time::Duration;
+
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(
+        m: &BTreeMap<String, Duration>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_map(m.iter().map(|(k, v)| (k, v.as_secs_f64())))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<BTreeMap<String, Duration>, D::Error> {
+        BTreeMap::<String, f64>::deserialize(d)?
+            .into_iter()
+            .map(|(k, v)| {
+                Duration::try_from_secs_f64(v)
+                    .map(|d| (k, d))
+                    .map_err(serde::de::Error::custom)
+            })
+            .collect()
     }
 }

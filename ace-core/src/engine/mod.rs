@@ -11,6 +11,7 @@ mod decide;
 mod events;
 mod perception;
 pub mod place;
+mod recheck;
 mod step;
 
 use std::collections::BTreeMap;
@@ -26,7 +27,7 @@ pub use events::{Event, EventKind, RunSummary};
 
 use crate::config::{EngineConfig, SyncMode};
 use crate::error::{Error, ErrorKind, Result};
-use crate::memory::{DialogueTurn, Memory, Record, Speaker, TaskId, TaskStatus};
+use crate::memory::{DialogueTurn, Memory, Record, RunOrigin, Speaker, TaskId, TaskStatus};
 use crate::outcome::{Decision, Outcome, ReplanScope, StepReport};
 use crate::registry::Stack;
 use crate::traits::{
@@ -68,6 +69,7 @@ fn spawn_child<T: Send + 'static>(
 pub struct EngineHandle {
     user_tx: mpsc::UnboundedSender<String>,
     cancel: CancellationToken,
+    reason: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl EngineHandle {
@@ -76,8 +78,20 @@ impl EngineHandle {
         let _ = self.user_tx.send(text.into());
     }
 
-    /// Cancels the run (Ctrl-C): the arm is stopped and the journal closed.
+    /// Cancels the run: the arm is stopped and the journal records an interruption, from which
+    /// the task can be resumed.
     pub fn cancel(&self) {
+        self.interrupt("cancelled");
+    }
+
+    /// Cancels the run saying why (e.g. `"SIGTERM"`); the journal's `interrupted` record keeps
+    /// the reason.
+    pub fn interrupt(&self, reason: impl Into<String>) {
+        let mut r = self.reason.lock().unwrap_or_else(|p| p.into_inner());
+        if r.is_none() {
+            *r = Some(reason.into());
+        }
+        drop(r);
         self.cancel.cancel();
     }
 
@@ -128,6 +142,8 @@ pub struct Engine {
     user_tx: mpsc::UnboundedSender<String>,
     user_rx: Option<mpsc::UnboundedReceiver<String>>,
     cancel: CancellationToken,
+    cancel_reason: Arc<std::sync::Mutex<Option<String>>>,
+    origin: Option<RunOrigin>,
 }
 
 impl std::fmt::Debug for Engine {
@@ -168,7 +184,16 @@ impl Engine {
             user_tx,
             user_rx: Some(user_rx),
             cancel: CancellationToken::new(),
+            cancel_reason: Arc::new(std::sync::Mutex::new(None)),
+            origin: None,
         }
+    }
+
+    /// Journals `origin` (seed and stack fingerprint) with a new task, and refuses to resume a
+    /// task that was started with another.
+    pub fn with_origin(mut self, origin: RunOrigin) -> Self {
+        self.origin = Some(origin);
+        self
     }
 
     /// A handle to send user messages and cancel.
@@ -176,6 +201,7 @@ impl Engine {
         EngineHandle {
             user_tx: self.user_tx.clone(),
             cancel: self.cancel.clone(),
+            reason: self.cancel_reason.clone(),
         }
     }
 
@@ -201,7 +227,9 @@ impl Engine {
         self.supervise(task, Start::Fresh(instruction.into())).await
     }
 
-    /// Continues a task from its journal at the step it was on, memory intact.
+    /// Continues a task from its journal: memory is rebuilt from the checked journal, the scene
+    /// is observed afresh and every done step re-verified against it (steps found undone run
+    /// again), then the workflow goes on at the cursor. A task never planned is planned.
     pub async fn resume(&mut self, task: TaskId) -> Result<RunSummary> {
         self.supervise(task, Start::Resume).await
     }
@@ -216,7 +244,9 @@ impl Engine {
             .take()
             .ok_or_else(|| Error::new(ErrorKind::NotReady, "an engine runs one task at a time"))?;
         let (perception, perception_task) = Perception::spawn(camera, tracker);
+        let owned = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let run = Run {
+            owned: owned.clone(),
             parts: self.parts.clone(),
             task: task.clone(),
             mem: Memory::default(),
@@ -230,6 +260,7 @@ impl Engine {
             stage_time: BTreeMap::new(),
             user_rx,
             cancel: self.cancel.clone(),
+            origin: self.origin.clone(),
             ticks: 0,
             approvals: 0,
             rejections: 0,
@@ -258,18 +289,29 @@ impl Engine {
             self.camera_tracker = Some((camera, tracker));
         }
         if let Err(e) = &result {
-            // Close the journal so the run directory says how it ended.
-            let status = TaskStatus::Aborted {
-                reason: e.to_string(),
-            };
+            // Say in the journal how the run ended: an interruption can be resumed, any other
+            // error closes the task. A journal this run never wrote to (another process holds
+            // it, it is unreadable) is left alone.
             let records = self.parts.store.load(&task).await.unwrap_or_default();
             let finished = matches!(records.last(), Some(Record::TaskFinished { .. }));
-            if !records.is_empty() && !finished {
-                let _ = self
-                    .parts
-                    .store
-                    .append(&task, &Record::TaskFinished { status })
-                    .await;
+            let ours = owned.load(Ordering::SeqCst);
+            if !records.is_empty() && !finished && ours {
+                let record = if e.kind() == ErrorKind::Cancelled {
+                    let reason = self
+                        .cancel_reason
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .clone()
+                        .unwrap_or_else(|| e.to_string());
+                    Record::Interrupted { reason }
+                } else {
+                    Record::TaskFinished {
+                        status: TaskStatus::Aborted {
+                            reason: e.to_string(),
+                        },
+                    }
+                };
+                let _ = self.parts.store.append(&task, &record).await;
             }
         }
         stop?;
@@ -299,6 +341,10 @@ struct Run {
     stage_time: BTreeMap<String, Duration>,
     user_rx: mpsc::UnboundedReceiver<String>,
     cancel: CancellationToken,
+    origin: Option<RunOrigin>,
+    // Set once this run may write the task's journal (claimed, and new or checked): only then
+    // does the supervisor record how the run ended.
+    owned: Arc<std::sync::atomic::AtomicBool>,
     ticks: u64,
     approvals: u32,
     rejections: u32,
@@ -335,12 +381,24 @@ impl Run {
     }
 
     async fn drive_inner(&mut self, start: Start) -> Result<()> {
+        self.parts.store.claim(&self.task).await?;
         self.parts.arm.lock().await.connect().await?;
         match start {
             Start::Fresh(instruction) => {
+                if !self.parts.store.load(&self.task).await?.is_empty() {
+                    return Err(Error::new(
+                        ErrorKind::NotReady,
+                        format!(
+                            "task `{}` already exists: resume it, or give the new task another name",
+                            self.task
+                        ),
+                    ));
+                }
+                self.owned.store(true, Ordering::SeqCst);
                 self.commit(Record::TaskStarted {
                     instruction: instruction.clone(),
                     max_dialogue_turns: self.parts.config.dialogue_turns,
+                    origin: self.origin.clone(),
                 })
                 .await?;
                 self.commit(Record::Said {
@@ -359,30 +417,8 @@ impl Run {
                 );
                 let frame = self.perception.capture().await?;
                 self.survey(&frame).await?;
-                let t = Instant::now();
-                let req = self.plan_request(Some(frame));
-                let planner = self.parts.planner.clone();
-                let plan = self
-                    .call_planner(async move { planner.plan(&req).await })
-                    .await;
-                self.add_stage("plan", t);
-                match plan {
-                    Ok(plan) if !plan.steps.is_empty() => self.set_plan(plan, None).await?,
-                    Ok(_) => {
-                        return self
-                            .finish(TaskStatus::Aborted {
-                                reason: "the planner returned an empty workflow".into(),
-                            })
-                            .await;
-                    }
-                    Err(e) if e.kind() == ErrorKind::Cancelled => return Err(e),
-                    Err(e) => {
-                        return self
-                            .finish(TaskStatus::Aborted {
-                                reason: format!("planning failed: {e}"),
-                            })
-                            .await;
-                    }
+                if !self.plan_first(frame).await? {
+                    return Ok(());
                 }
             }
             Start::Resume => {
@@ -393,7 +429,16 @@ impl Run {
                         format!("no journal for task `{}` to resume", self.task),
                     ));
                 }
-                self.mem = Memory::replay(&records);
+                self.mem = Memory::replay_checked(&records)?;
+                if let (Some(want), Some(have)) = (&self.origin, &self.mem.live.origin)
+                    && want != have
+                {
+                    return Err(Error::config(format!(
+                        "task `{}` was started with seed {} on stack {}; this run has seed {} on stack {}: resume it with the same seed and stack file",
+                        self.task, have.seed, have.stack, want.seed, want.stack
+                    )));
+                }
+                self.owned.store(true, Ordering::SeqCst);
                 self.emit(
                     None,
                     EventKind::TaskStarted {
@@ -404,9 +449,75 @@ impl Run {
                 if self.mem.live.status != TaskStatus::Running {
                     return Ok(());
                 }
+                // The world may have changed while nobody watched: look again.
+                let frame = self.perception.capture().await?;
+                self.survey(&frame).await?;
+                if self.mem.live.workflow.steps().is_empty() {
+                    if !self.plan_first(frame).await? {
+                        return Ok(());
+                    }
+                } else if !self.recheck(&frame).await? {
+                    return Ok(());
+                }
             }
         }
         self.walk().await
+    }
+
+    /// The first plan. `Ok(false)` when the task ended instead (journaled).
+    async fn plan_first(&mut self, frame: Arc<crate::frame::Frame>) -> Result<bool> {
+        let t = Instant::now();
+        let req = self.plan_request(Some(frame));
+        let planner = self.parts.planner.clone();
+        let plan = self
+            .call_planner(async move { planner.plan(&req).await })
+            .await;
+        self.add_stage("plan", t);
+        match plan {
+            Ok(plan) if !plan.steps.is_empty() => {
+                self.set_plan(plan, None).await?;
+                Ok(true)
+            }
+            Ok(plan) => {
+                // Nothing to do is a result when the planner says why (a constraint no object
+                // meets), and a failure when it does not.
+                match plan.message {
+                    Some(message) => {
+                        self.commit(Record::Said {
+                            turn: DialogueTurn {
+                                speaker: Speaker::Planner,
+                                text: message.clone(),
+                            },
+                        })
+                        .await?;
+                        self.emit(
+                            None,
+                            EventKind::Planned {
+                                scope: None,
+                                steps: Vec::new(),
+                                message: Some(message),
+                            },
+                        );
+                        self.finish(TaskStatus::Succeeded).await?;
+                    }
+                    None => {
+                        self.finish(TaskStatus::Aborted {
+                            reason: "the planner returned an empty workflow".into(),
+                        })
+                        .await?;
+                    }
+                }
+                Ok(false)
+            }
+            Err(e) if e.kind() == ErrorKind::Cancelled => Err(e),
+            Err(e) => {
+                self.finish(TaskStatus::Aborted {
+                    reason: format!("planning failed: {e}"),
+                })
+                .await?;
+                Ok(false)
+            }
+        }
     }
 
     async fn survey(&mut self, frame: &Arc<crate::frame::Frame>) -> Result<()> {
@@ -515,6 +626,14 @@ impl Run {
                 return Err(Error::new(ErrorKind::Cancelled, "run cancelled"));
             }
             let Some(goal) = self.mem.live.workflow.active().cloned() else {
+                // Success means the task: every done step must hold on a fresh observation.
+                let frame = self.perception.capture().await?;
+                if !self.recheck(&frame).await? {
+                    return Ok(());
+                }
+                if self.mem.live.workflow.active().is_some() {
+                    continue;
+                }
                 return self.finish(TaskStatus::Succeeded).await;
             };
             let mut used = self.mem.attempts(&goal.id);
@@ -576,6 +695,7 @@ impl Run {
                 Decision::Advance => {
                     self.commit(Record::Advanced {
                         step_id: goal.id.clone(),
+                        placement: evidence.placement,
                     })
                     .await?;
                 }

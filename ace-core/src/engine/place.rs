@@ -51,6 +51,13 @@ pub fn base_offset(pick: &BinaryMask) -> f32 {
     }
 }
 
+/// The point an object stands on in the image: its centroid lowered by [`base_offset`].
+pub fn base_point(region: &BinaryMask) -> Option<PixelPoint> {
+    region
+        .centroid()
+        .map(|c| PixelPoint::new(c.x, c.y + base_offset(region)))
+}
+
 /// Where the footprint's centroid goes so the object stands in a zone: its base point on the
 /// free spot nearest the zone's centroid (inside the zone, the footprint clear of `occupied`
 /// and in the image); the zone's centroid when no spot is free.

@@ -7,7 +7,7 @@ use super::{Run, place, spawn_child};
 use crate::error::{Error, ErrorKind, Result};
 use crate::frame::Frame;
 use crate::mask::{BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
-use crate::memory::{AppearanceRef, ObjectRecord, Record};
+use crate::memory::{AppearanceRef, ObjectRecord, Placement, Record};
 use crate::outcome::Outcome;
 use crate::traits::{
     Candidate, Correction, GroundQuery, PolicyInput, Proposal, TargetKind, Track, Verdict,
@@ -22,6 +22,7 @@ pub(crate) struct RepairFrom {
     object_region: BinaryMask,
     place_point: PixelPoint,
     object_id: Option<ObjectId>,
+    zone: Option<String>,
 }
 
 /// What a step attempt measured, beside its outcome.
@@ -30,6 +31,8 @@ pub(crate) struct Evidence {
     pub(crate) ticks: u32,
     pub(crate) grounding_score: f32,
     pub(crate) repair: Option<RepairFrom>,
+    /// Where a succeeded attempt left its object.
+    pub(crate) placement: Option<Placement>,
 }
 
 struct Grounded {
@@ -40,11 +43,22 @@ struct Grounded {
     score: f32,
     object_id: Option<ObjectId>,
     label: String,
+    /// The zone the object must end up standing in (`None` when the target is no zone, or a
+    /// person chose the place).
+    zone: Option<String>,
 }
 
 enum Reviewed {
-    Approved(GoalMask, BinaryMask),
+    /// The mask, the footprint, and whether the person moved the place target.
+    Approved(GoalMask, BinaryMask, bool),
     Rejected(String),
+}
+
+fn zone_of(spec: &PlaceSpec) -> Option<String> {
+    match spec {
+        PlaceSpec::Zone { name } => Some(name.clone()),
+        _ => None,
+    }
 }
 
 struct Executed {
@@ -68,7 +82,7 @@ fn check_sizes(frame: &Frame, cands: &[Candidate], what: &str) -> Result<()> {
 }
 
 /// The candidate that keeps identity (same object id) if any, else the best scored one.
-fn choose(
+pub(super) fn choose(
     cands: Vec<Candidate>,
     want: Option<&ObjectId>,
     avoid: Option<&ObjectId>,
@@ -87,7 +101,7 @@ fn choose(
     cands.into_iter().next()
 }
 
-fn query(q: &ObjectQuery, target: TargetKind) -> GroundQuery {
+pub(super) fn query(q: &ObjectQuery, target: TargetKind) -> GroundQuery {
     GroundQuery {
         text: q.text.clone(),
         target,
@@ -120,6 +134,7 @@ impl Run {
                 score: 1.0,
                 object_id: r.object_id.or_else(|| goal.pick.object_id.clone()),
                 label: goal.pick.text.clone(),
+                zone: r.zone,
             },
             None => match self.ground(goal, &frame).await? {
                 Some(g) => g,
@@ -131,6 +146,7 @@ impl Run {
         };
         ev.grounding_score = grounded.score;
         let mut object_id = grounded.object_id.clone();
+        let mut zone = grounded.zone.clone();
         self.commit(Record::MaskSet {
             step_id: goal.id.clone(),
             mask: grounded.mask.clone(),
@@ -166,7 +182,12 @@ impl Run {
             .await?;
         self.add_stage("review", t);
         let (mask, footprint) = match reviewed {
-            Reviewed::Approved(m, f) => (m, f),
+            Reviewed::Approved(m, f, place_edited) => {
+                if place_edited {
+                    zone = None;
+                }
+                (m, f)
+            }
             Reviewed::Rejected(feedback) => return Ok((Outcome::Rejected { feedback }, ev)),
         };
 
@@ -203,11 +224,25 @@ impl Run {
         let (outcome, region) = if executed.lost {
             (Outcome::TargetLost, None)
         } else {
-            self.verify(goal, attempt, &mask, &footprint, object_id.as_ref())
-                .await?
+            self.verify(
+                goal,
+                attempt,
+                &mask,
+                &footprint,
+                object_id.as_ref(),
+                zone.as_deref(),
+            )
+            .await?
         };
         self.commit(Record::Tracking { on: false }).await?;
         self.add_stage("verify", t);
+        if let (Outcome::Succeeded { .. }, Some(region)) = (&outcome, &region) {
+            ev.placement = Some(Placement {
+                object_id: object_id.clone(),
+                region: region.clone(),
+                zone: zone.clone(),
+            });
+        }
         if matches!(outcome, Outcome::Misplaced { .. } | Outcome::Dropped)
             && let (Some(region), Some(place_point)) = (region, footprint.centroid())
         {
@@ -215,12 +250,13 @@ impl Run {
                 object_region: region,
                 place_point,
                 object_id,
+                zone,
             });
         }
         Ok((outcome, ev))
     }
 
-    async fn segment(&self, frame: &Frame, q: GroundQuery) -> Result<Vec<Candidate>> {
+    pub(super) async fn segment(&self, frame: &Frame, q: GroundQuery) -> Result<Vec<Candidate>> {
         let cands = self.parts.grounder.segment(frame, &q).await?;
         check_sizes(frame, &cands, &q.text)?;
         Ok(cands)
@@ -247,6 +283,7 @@ impl Run {
             score: pick.score,
             object_id: pick.object_id.or_else(|| goal.pick.object_id.clone()),
             label: pick.label,
+            zone: zone_of(&goal.place),
         }))
     }
 
@@ -388,6 +425,7 @@ impl Run {
         attempt: u32,
         object_id: &mut Option<ObjectId>,
     ) -> Result<Reviewed> {
+        let mut place_edited = false;
         for round in 1..=self.parts.config.max_review_rounds {
             self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
             let proposal = Proposal {
@@ -421,7 +459,7 @@ impl Run {
             match verdict {
                 Verdict::Approve => {
                     self.approvals += 1;
-                    return Ok(Reviewed::Approved(mask, footprint));
+                    return Ok(Reviewed::Approved(mask, footprint, place_edited));
                 }
                 Verdict::Reject { feedback } => {
                     self.rejections += 1;
@@ -454,10 +492,11 @@ impl Run {
                     // A mask the human drew is their approval.
                     self.approvals += 1;
                     let drawn = m.place();
-                    return Ok(Reviewed::Approved(m, drawn));
+                    return Ok(Reviewed::Approved(m, drawn, true));
                 }
                 Verdict::Correct(Correction::Points { pick, place }) => {
                     self.corrections += 1;
+                    place_edited |= place.is_some();
                     let pick_region = match pick {
                         Some(p) => {
                             let q = GroundQuery {
@@ -630,6 +669,7 @@ impl Run {
         approved: &GoalMask,
         footprint: &BinaryMask,
         object_id: Option<&ObjectId>,
+        zone: Option<&str>,
     ) -> Result<(Outcome, Option<BinaryMask>)> {
         let (frame, track) = self.perception.step().await?;
         let region = match track {
@@ -661,7 +701,12 @@ impl Run {
         let place_iou = footprint.iou(&region)?;
         let pick_iou = approved.iou(MaskRole::Pick, &region)?;
         let outcome = if place_iou >= cfg.place_iou {
-            Outcome::Succeeded { iou: place_iou }
+            // Overlap with the footprint is not enough at a zone's edge: the object must stand
+            // in the zone.
+            match self.in_zone(zone, &frame, &region).await? {
+                Some(false) => Outcome::Misplaced { iou: place_iou },
+                _ => Outcome::Succeeded { iou: place_iou },
+            }
         } else if pick_iou >= cfg.stay_iou {
             Outcome::GraspMissed
         } else if place_iou > 0.0 {

@@ -5,13 +5,15 @@
 //! journals every record through a [`MemoryStore`](crate::traits::MemoryStore) before applying it,
 //! so replaying a journal rebuilds exactly the memory a killed run had.
 
+mod grammar;
 mod store;
 
 use std::collections::{BTreeMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
-pub use store::{InMemoryStore, RunDirStore};
+pub use grammar::JournalError;
+pub use store::{InMemoryStore, JOURNAL_FILE, LOCK_FILE, RunDirStore};
 
 use crate::mask::{BinaryMask, GoalMask, PixelPoint};
 use crate::outcome::{ReplanScope, StepReport};
@@ -19,7 +21,7 @@ use crate::workflow::{ObjectId, Workflow};
 
 /// Identity of one task (one instruction's run); names its journal.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-pub struct TaskId(pub String);
+pub struct TaskId(String);
 
 impl TaskId {
     /// A task id from a string; only `[A-Za-z0-9._-]` is kept so it is safe as a directory name.
@@ -30,6 +32,13 @@ impl TaskId {
                 .filter(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))
                 .collect(),
         )
+    }
+}
+
+impl TaskId {
+    /// The id as a string (also its directory name).
+    pub fn as_str(&self) -> &str {
+        &self.0
     }
 }
 
@@ -119,6 +128,31 @@ pub struct Attempts {
     pub repairs: u32,
     /// Rejections by the human.
     pub rejections: u32,
+    /// Times the step was found undone by a later observation and reopened.
+    #[serde(default)]
+    pub reopens: u32,
+}
+
+/// What made a task: the seed and a fingerprint of the stack it ran on. A resume on another
+/// seed or stack would act in another world, so it is refused.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunOrigin {
+    /// The seed of the simulator and of seeded backends.
+    pub seed: u64,
+    /// [`StackConfig::fingerprint`](crate::config::StackConfig::fingerprint) of the stack.
+    pub stack: String,
+}
+
+/// Where a verified step left its object: re-observation compares the scene against it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Placement {
+    /// The object placed, when the grounder gives identities.
+    pub object_id: Option<ObjectId>,
+    /// The object's region when the step was verified.
+    pub region: BinaryMask,
+    /// The zone it must stand in, when the step's target was a zone the person did not move.
+    #[serde(default)]
+    pub zone: Option<String>,
 }
 
 /// How the task ended, once it has.
@@ -153,6 +187,12 @@ pub struct LiveState {
     pub replans: u32,
     /// Where the task stands.
     pub status: TaskStatus,
+    /// Seed and stack the task was started with (absent in journals that predate it).
+    pub origin: Option<RunOrigin>,
+    /// Where each done step left its object, by step id.
+    pub placements: BTreeMap<String, Placement>,
+    /// Interruptions (signals) the task has survived.
+    pub interruptions: u32,
 }
 
 impl Default for LiveState {
@@ -165,6 +205,9 @@ impl Default for LiveState {
             attempts: BTreeMap::new(),
             replans: 0,
             status: TaskStatus::Running,
+            origin: None,
+            placements: BTreeMap::new(),
+            interruptions: 0,
         }
     }
 }
@@ -219,6 +262,9 @@ pub enum Record {
         instruction: String,
         /// Dialogue bound for this task.
         max_dialogue_turns: usize,
+        /// Seed and stack fingerprint.
+        #[serde(default)]
+        origin: Option<RunOrigin>,
     },
     /// The workflow was set by a plan or a revision.
     WorkflowSet {
@@ -255,6 +301,22 @@ pub enum Record {
     Advanced {
         /// The step that is done.
         step_id: String,
+        /// Where it left its object, for later re-observation.
+        #[serde(default)]
+        placement: Option<Placement>,
+    },
+    /// A done step was found undone by a fresh observation; it runs again before the steps
+    /// that were pending.
+    Reopened {
+        /// The step.
+        step_id: String,
+        /// What the observation showed.
+        reason: String,
+    },
+    /// The process was interrupted (a signal); the task is not over and can be resumed.
+    Interrupted {
+        /// What interrupted it.
+        reason: String,
     },
     /// An object was added or updated in task memory.
     ObjectUpserted {
@@ -309,7 +371,13 @@ impl Default for Memory {
 }
 
 impl Memory {
-    /// Rebuilds memory from a journal.
+    /// Rebuilds memory from a journal that follows the journal's grammar, or says which record
+    /// (1-based, as the journal's line) breaks it and how.
+    pub fn replay_checked(records: &[Record]) -> std::result::Result<Self, JournalError> {
+        grammar::replay_checked(records)
+    }
+
+    /// Rebuilds memory from a journal, trusting it (see [`Memory::replay_checked`]).
     pub fn replay<'a>(records: impl IntoIterator<Item = &'a Record>) -> Self {
         let mut m = Memory::default();
         for r in records {
@@ -324,12 +392,14 @@ impl Memory {
             Record::TaskStarted {
                 instruction,
                 max_dialogue_turns,
+                origin,
             } => {
                 *self = Memory {
                     dialogue: Dialogue::new(*max_dialogue_turns),
                     ..Memory::default()
                 };
                 self.live.instruction = instruction.clone();
+                self.live.origin = origin.clone();
             }
             Record::WorkflowSet { workflow, scope } => {
                 self.live.workflow = workflow.clone();
@@ -344,10 +414,28 @@ impl Memory {
                 self.live.attempts.insert(step_id.clone(), *attempts);
             }
             Record::StepReported { report } => self.reports.push(report.clone()),
-            Record::Advanced { .. } => {
-                // The record was only written for a valid cursor; replay cannot fail here.
+            Record::Advanced { step_id, placement } => {
+                // Checked replay ([`Memory::replay_checked`]) rejects an `advanced` for a step
+                // that is not active; here it cannot fail.
                 let _ = self.live.workflow.advance();
                 self.live.active_mask = None;
+                self.live.tracking = false;
+                match placement {
+                    Some(p) => self.live.placements.insert(step_id.clone(), p.clone()),
+                    None => self.live.placements.remove(step_id),
+                };
+            }
+            Record::Reopened { step_id, .. } => {
+                let _ = self.live.workflow.reopen(step_id);
+                self.live.placements.remove(step_id);
+                self.live
+                    .attempts
+                    .entry(step_id.clone())
+                    .or_default()
+                    .reopens += 1;
+            }
+            Record::Interrupted { .. } => {
+                self.live.interruptions += 1;
                 self.live.tracking = false;
             }
             Record::ObjectUpserted { object } => {
@@ -398,6 +486,7 @@ mod tests {
             Record::TaskStarted {
                 instruction: "make 7".into(),
                 max_dialogue_turns: 2,
+                origin: None,
             },
             Record::WorkflowSet {
                 workflow: Workflow::new(vec![goal]),
@@ -422,8 +511,9 @@ mod tests {
         }
         records.push(Record::Advanced {
             step_id: "s1".into(),
+            placement: None,
         });
-        let m = Memory::replay(&records);
+        let m = Memory::replay_checked(&records).unwrap();
         assert_eq!(m.live.instruction, "make 7");
         assert!(m.live.workflow.is_finished());
         assert_eq!(m.dialogue.len(), 2);

@@ -1,0 +1,141 @@
+//! Re-observation: does every done step still hold in what the camera sees now?
+//!
+//! The journal says what was done; only the scene says what is true. On resume (anything may
+//! have moved while the process was down) and before a task may succeed (a later step may have
+//! knocked an earlier object), the engine grounds each done step's object afresh and compares
+//! it with where the step left it. Steps found undone are reopened and run again.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use super::events::EventKind;
+use super::step::{choose, query};
+use super::{Run, place};
+use crate::error::Result;
+use crate::frame::Frame;
+use crate::mask::BinaryMask;
+use crate::memory::{Placement, Record, TaskStatus};
+use crate::traits::{GroundQuery, TargetKind};
+use crate::workflow::SubGoal;
+
+impl Run {
+    /// Re-verifies every done step on `frame` and reopens those that no longer hold.
+    /// `Ok(false)` when the task ended instead (a step came undone too often; journaled).
+    pub(super) async fn recheck(&mut self, frame: &Arc<Frame>) -> Result<bool> {
+        let t = Instant::now();
+        let done: Vec<SubGoal> = self.mem.live.workflow.done().cloned().collect();
+        let mut undone: Vec<(SubGoal, String)> = Vec::new();
+        for goal in &done {
+            let verdict = match self.mem.live.placements.get(&goal.id).cloned() {
+                Some(p) => self.still_holds(goal, &p, frame).await?,
+                None => Err("no verified placement was journaled for it".to_string()),
+            };
+            if let Err(reason) = verdict {
+                undone.push((goal.clone(), reason));
+            }
+        }
+        self.add_stage("recheck", t);
+        self.emit(
+            None,
+            EventKind::Rechecked {
+                checked: done.len(),
+                reopened: undone
+                    .iter()
+                    .map(|(g, r)| (g.id.clone(), r.clone()))
+                    .collect(),
+            },
+        );
+        // Latest first keeps the reopened steps in their order (see `Workflow::reopen`).
+        for (goal, reason) in undone.iter().rev() {
+            let used = self.mem.attempts(&goal.id);
+            if used.reopens >= self.parts.config.max_reopens {
+                self.finish(TaskStatus::Aborted {
+                    reason: format!(
+                        "step `{}` came undone {} times ({reason})",
+                        goal.id,
+                        used.reopens + 1
+                    ),
+                })
+                .await?;
+                return Ok(false);
+            }
+            self.commit(Record::Reopened {
+                step_id: goal.id.clone(),
+                reason: reason.clone(),
+            })
+            .await?;
+        }
+        Ok(true)
+    }
+
+    /// Whether a done step's object is still where the step left it (and, for a zone, in
+    /// the zone). `Ok(Err(why))` when not.
+    async fn still_holds(
+        &mut self,
+        goal: &SubGoal,
+        placed: &Placement,
+        frame: &Frame,
+    ) -> Result<std::result::Result<(), String>> {
+        let mut q = query(&goal.pick, TargetKind::Object);
+        if placed.object_id.is_some() {
+            q.object_id = placed.object_id.clone();
+        }
+        let cands = self.segment(frame, q).await?;
+        let found = match &placed.object_id {
+            // Identity matters: another object that fits the text is not the one placed.
+            Some(id) => cands
+                .into_iter()
+                .find(|c| c.object_id.as_ref() == Some(id) && !c.mask.is_empty()),
+            None => choose(cands, None, None),
+        };
+        let Some(found) = found else {
+            return Ok(Err(format!("`{}` is not in view", goal.pick.text)));
+        };
+        let region = found.mask;
+        if let Some(id) = &placed.object_id
+            && let Some(mut object) = self.mem.objects.get(id).cloned()
+        {
+            object.position = region.centroid();
+            object.last_mask = Some(region.clone());
+            self.commit(Record::ObjectUpserted { object }).await?;
+        }
+        let iou = placed.region.iou(&region)?;
+        if iou < self.parts.config.place_iou {
+            return Ok(Err(format!(
+                "`{}` is not where the step left it (overlap {iou:.2})",
+                goal.pick.text
+            )));
+        }
+        if let Some(zone) = &placed.zone
+            && self.in_zone(Some(zone), frame, &region).await? == Some(false)
+        {
+            return Ok(Err(format!("`{}` is not in {zone}", goal.pick.text)));
+        }
+        Ok(Ok(()))
+    }
+
+    /// Whether the object's base point lies in the zone `name` as grounded on `frame`;
+    /// `None` without a zone.
+    pub(super) async fn in_zone(
+        &self,
+        zone: Option<&str>,
+        frame: &Frame,
+        region: &BinaryMask,
+    ) -> Result<Option<bool>> {
+        let Some(name) = zone else {
+            return Ok(None);
+        };
+        let q = GroundQuery {
+            text: name.to_string(),
+            target: TargetKind::Zone,
+            ..Default::default()
+        };
+        let zone = choose(self.segment(frame, q).await?, None, None);
+        let Some(zone) = zone else {
+            return Ok(Some(false));
+        };
+        Ok(Some(place::base_point(region).is_some_and(|p| {
+            p.x >= 0.0 && p.y >= 0.0 && zone.mask.get(p.x.round() as u32, p.y.round() as u32)
+        })))
+    }
+}
