@@ -43,7 +43,7 @@ pub(crate) enum ArmCommand {
         #[arg(long)]
         leader: bool,
         /// Non-interactive: the arm is already centred; record ranges for this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = positive_seconds)]
         sweep_seconds: Option<f64>,
         /// Baud rate.
         #[arg(long, default_value_t = 1_000_000)]
@@ -61,10 +61,10 @@ pub(crate) enum ArmCommand {
         #[arg(long)]
         leader_calibration: String,
         /// Control rate, Hz.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = 60.0, value_parser = positive_rate)]
         fps: f64,
         /// Stop after this many seconds (default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = positive_seconds)]
         seconds: Option<f64>,
     },
 }
@@ -194,4 +194,26 @@ pub(crate) async fn arm(cmd: ArmCommand, registry: Registry) -> anyhow::Result<E
     };
     println!("{}", out.context("ace arm")?);
     Ok(ExitCode::SUCCESS)
+}
+
+/// A finite number of seconds above zero and at most a day.
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v > 0.0 && v <= 86_400.0 {
+        Ok(v)
+    } else {
+        Err(format!("expected seconds in (0, 86400], found {s}"))
+    }
+}
+
+/// A finite rate in (0, 1000] per second.
+fn positive_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v > 0.0 && v <= 1000.0 {
+        Ok(v)
+    } else {
+        Err(format!(
+            "expected a rate in (0, 1000] per second, found {s}"
+        ))
+    }
 }

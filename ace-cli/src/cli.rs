@@ -94,16 +94,18 @@ pub(crate) struct RunArgs {
     /// The instruction, e.g. "make an equation that equals 7".
     #[arg(required_unless_present = "resume")]
     pub(crate) instruction: Option<String>,
-    /// Seed for the simulator and noisy backends.
-    #[arg(long, default_value_t = 0)]
-    pub(crate) seed: u64,
+    /// Seed for the simulator and noisy backends (default 0; a resumed task keeps its own).
+    #[arg(long)]
+    pub(crate) seed: Option<u64>,
     /// Override `[approval] kind` (auto, terminal, oracle, …).
     #[arg(long)]
     pub(crate) approval: Option<String>,
-    /// Name of the task (its run directory); default: derived from the time and seed.
+    /// Name of a new task (its run directory; an existing one is refused: use --resume);
+    /// default: the time, the process id and the seed.
     #[arg(long)]
     pub(crate) task: Option<String>,
-    /// Resume the named task from its journal instead of starting a new one.
+    /// Resume the named task from its journal: the scene is observed afresh and every done
+    /// step re-verified before the rest of the workflow runs.
     #[arg(long, conflicts_with = "instruction")]
     pub(crate) resume: Option<String>,
     /// Write the run summary as JSON to this file (`-` for stdout).
@@ -140,6 +142,11 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
         }
         Command::Check { config } => {
             let cfg = load_config(&config, &registry)?;
+            // Everything `ace run` checks before it moves anything: the factories too (keys
+            // from the environment, model files); building connects nothing.
+            registry
+                .build(&cfg, &ace_core::BuildContext::new(cfg.base_dir.clone(), 0))
+                .with_context(|| format!("{} does not build", config.display()))?;
             println!("{}: ok", config.display());
             for slot in Slot::ALL {
                 println!("  [{slot}] kind = \"{}\"", cfg.slot(slot).kind);

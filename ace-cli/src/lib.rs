@@ -21,6 +21,7 @@ mod policy;
 mod print;
 mod render;
 mod run;
+mod signals;
 
 use std::process::ExitCode;
 
@@ -44,6 +45,13 @@ pub fn builtin_registry() -> Registry {
 /// Runs the `ace` command line with the built-in backends plus whatever `register` adds.
 pub fn run_with(register: impl FnOnce(&mut Registry)) -> ExitCode {
     use clap::Parser;
+    // `ace … | head` must end quietly: the default SIGPIPE action ends the process when the
+    // reader goes away, instead of Rust's ignored SIGPIPE turning every later print into a
+    // panic.
+    // SAFETY: setting a signal's disposition to the default before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     init_tracing(cli.verbose);
     let mut registry = builtin_registry();

@@ -4,10 +4,36 @@ use std::io::Write;
 use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use ace_core::memory::RunOrigin;
 use ace_core::{BuildContext, Engine, Registry, RunSummary, Slot, TaskId};
 use anyhow::Context;
 
 use crate::cli::{RunArgs, load_config};
+
+/// What `ace run --json` writes: the summary and, in simulation, what the ground truth says.
+#[derive(Debug, serde::Serialize)]
+struct RunReport<'a> {
+    #[serde(flatten)]
+    summary: &'a RunSummary,
+    /// Whether the run counts as a success: the engine's verdict and, in simulation, the truth.
+    success: bool,
+    ground_truth: Option<crate::bench::trial::GroundTruth>,
+}
+
+/// The seed a task was started with, read from its journal (`None` for a new task).
+async fn journaled_seed(
+    registry: &Registry,
+    cfg: &ace_core::StackConfig,
+    task: &TaskId,
+) -> anyhow::Result<Option<u64>> {
+    let ctx = BuildContext::new(cfg.base_dir.clone(), 0);
+    let store = registry.build_memory(cfg.slot(Slot::Memory), &ctx)?;
+    let records = store.load(task).await?;
+    Ok(ace_core::Memory::replay(&records)
+        .live
+        .origin
+        .map(|o| o.seed))
+}
 
 pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<ExitCode> {
     let mut cfg = load_config(&args.config, &registry)?;
@@ -20,10 +46,20 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         cfg.set_slot(Slot::Approval, kind.clone(), keys);
         registry.validate(&cfg).context("--approval")?;
     }
-    let ctx = BuildContext::new(cfg.base_dir.clone(), args.seed);
+    let resume = args.resume.as_deref().map(TaskId::new);
+    // A resumed task keeps its seed: the simulator's layout and seeded backends depend on it.
+    let seed = match (&resume, args.seed) {
+        (Some(task), None) => journaled_seed(&registry, &cfg, task).await?.unwrap_or(0),
+        (_, seed) => seed.unwrap_or(0),
+    };
+    let origin = RunOrigin {
+        seed,
+        stack: cfg.fingerprint(),
+    };
+    let ctx = BuildContext::new(cfg.base_dir.clone(), seed);
     let stack = registry.build(&cfg, &ctx)?;
     let sim = ace_backends::sim::sim_world(&ctx, "ace run").ok();
-    let mut engine = Engine::new(stack);
+    let mut engine = Engine::new(stack).with_origin(origin);
     let handle = engine.handle();
     let mut events = engine.subscribe();
     let mut scorer_events = engine.subscribe();
@@ -36,12 +72,14 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
     });
     let quiet = args.quiet;
     // A spinner says the run is alive while a step executes; lines go above it. Without a
-    // terminal (pipes, CI) plain lines only.
-    let spinner = (!quiet && std::io::IsTerminal::is_terminal(&std::io::stdout())).then(|| {
-        let pb = indicatif::ProgressBar::new_spinner();
-        pb.enable_steady_tick(std::time::Duration::from_millis(120));
-        pb
-    });
+    // terminal (pipes, CI) plain lines only. `--json -` keeps stdout for the JSON alone.
+    let json_stdout = args.json.as_ref().is_some_and(|p| p.as_os_str() == "-");
+    let spinner = (!quiet && !json_stdout && std::io::IsTerminal::is_terminal(&std::io::stdout()))
+        .then(|| {
+            let pb = indicatif::ProgressBar::new_spinner();
+            pb.enable_steady_tick(std::time::Duration::from_millis(120));
+            pb
+        });
     let printer = tokio::spawn(async move {
         while let Ok(e) = events.recv().await {
             if quiet {
@@ -53,6 +91,7 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
                         pb.println(line);
                         pb.set_message(crate::print::waiting_for(&e));
                     }
+                    None if json_stdout => eprintln!("{line}"),
                     None => println!("{line}"),
                 }
             }
@@ -62,45 +101,87 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         }
     });
     let cancel = handle.clone();
-    tokio::spawn(async move {
-        if tokio::signal::ctrl_c().await.is_ok() {
-            eprintln!("\ninterrupted: stopping the arm");
-            cancel.cancel();
-        }
-    });
-    let result = match &args.resume {
-        Some(task) => engine.resume(TaskId::new(task)).await,
+    let caught = crate::signals::watch(move |_, name| {
+        eprintln!("\ninterrupted by {name}: stopping the arm");
+        cancel.interrupt(name);
+    })
+    .context("cannot install the signal handlers")?;
+    let task = match &resume {
+        Some(task) => task.clone(),
+        None => TaskId::new(args.task.clone().unwrap_or_else(|| default_task_id(seed))),
+    };
+    let result = match &resume {
+        Some(task) => engine.resume(task.clone()).await,
         None => {
-            let task = args
-                .task
-                .clone()
-                .unwrap_or_else(|| default_task_id(args.seed));
             let instruction = args.instruction.clone().unwrap_or_default();
-            engine.run(TaskId::new(task), instruction).await
+            engine.run(task.clone(), instruction).await
         }
     };
     let store = engine.store();
     drop(engine);
     let _ = printer.await;
     let events = collected.await.unwrap_or_default();
-    let summary = result?;
-    print_summary(&summary);
-    // In simulation a formula episode also gets the paper's fine-grained score.
-    if let (Some(world), Some(target)) = (
-        sim,
-        ace_backends::rules::formula_target(&summary.instruction),
-    ) {
-        let truth = world.truth().await?;
-        let mem = ace_core::Memory::replay(&store.load(&summary.task_id).await?);
-        let fgs = crate::bench::trial::formula_score(&events, &mem, &truth, target);
-        println!(
-            "score      {} / 20 (fine-grained, target {target})",
-            fgs.total
-        );
+    if let (Err(e), Some(code)) = (&result, caught.exit_code()) {
+        if e.kind() == ace_core::ErrorKind::Cancelled {
+            eprintln!(
+                "arm stopped; task {task} was interrupted. Continue it with: ace run --config {} --resume {task}",
+                args.config.display()
+            );
+            return Ok(ExitCode::from(code));
+        }
     }
+    let summary = result?;
+    let out = |line: String| {
+        if json_stdout {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    if !quiet {
+        print_summary(&summary, &out);
+    }
+    // In simulation the task is judged against the ground truth too.
+    let ground_truth = match sim {
+        Some(world) => {
+            let truth = world.truth().await?;
+            let mem = ace_core::Memory::replay(&store.load(&summary.task_id).await?);
+            crate::bench::trial::judge(&events, &mem, &truth, summary.success())
+        }
+        None => None,
+    };
+    if let Some(g) = &ground_truth {
+        if let (Some(score), Some(target)) = (
+            g.score,
+            ace_backends::rules::formula_target(&summary.instruction),
+        ) {
+            out(format!(
+                "score      {score} / 20 (fine-grained, target {target})"
+            ));
+        }
+        out(format!(
+            "truth      the scene {} the instruction",
+            if g.satisfied {
+                "satisfies"
+            } else {
+                "does NOT satisfy"
+            }
+        ));
+        if !g.agrees {
+            eprintln!(
+                "warning: the engine's verdict ({:?}) disagrees with the simulator's ground truth",
+                summary.status
+            );
+        }
+    }
+    let success = summary.success() && ground_truth.as_ref().is_none_or(|g| g.satisfied);
     if let Some(path) = &args.json {
-        let json = serde_json::to_string_pretty(&summary)?;
-        if path.as_os_str() == "-" {
+        let json = serde_json::to_string_pretty(&RunReport {
+            summary: &summary,
+            success,
+            ground_truth,
+        })?;
+        if json_stdout {
             println!("{json}");
         } else {
             std::fs::File::create(path)
@@ -108,38 +189,43 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
     }
-    Ok(if summary.success() {
+    Ok(if success {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
     })
 }
 
+/// A task id no other run picks: the time to the microsecond, the process id and the seed.
 fn default_task_id(seed: u64) -> String {
-    let secs = SystemTime::now()
+    let now = SystemTime::now()
         .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    format!("run-{secs}-s{seed}")
+        .unwrap_or_default();
+    format!(
+        "run-{}-{:06}-p{}-s{seed}",
+        now.as_secs(),
+        now.subsec_micros(),
+        std::process::id()
+    )
 }
 
-fn print_summary(s: &RunSummary) {
-    println!("--- summary: {}", s.task_id);
-    println!("status     {:?}", s.status);
-    println!(
+fn print_summary(s: &RunSummary, out: &impl Fn(String)) {
+    out(format!("--- summary: {}", s.task_id));
+    out(format!("status     {:?}", s.status));
+    out(format!(
         "steps      {} done of {} planned",
         s.steps_done, s.steps_planned
-    );
-    println!(
+    ));
+    out(format!(
         "recovery   {} retries, {} repairs, {} replans; reviews: {} approved, {} corrected, {} rejected",
         s.retries, s.repairs, s.replans, s.approvals, s.corrections, s.rejections
-    );
-    println!("control    {} ticks", s.ticks);
-    println!("wall       {:.2} s", s.wall.as_secs_f64());
+    ));
+    out(format!("control    {} ticks", s.ticks));
+    out(format!("wall       {:.2} s", s.wall.as_secs_f64()));
     let stages: Vec<String> = s
         .stage_time
         .iter()
         .map(|(k, v)| format!("{k} {:.2}s", v.as_secs_f64()))
         .collect();
-    println!("stages     {}", stages.join(", "));
+    out(format!("stages     {}", stages.join(", ")));
 }

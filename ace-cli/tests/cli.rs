@@ -3,6 +3,15 @@
 
 use std::process::Command;
 
+/// A task name no earlier test run used (run directories outlive the tests).
+fn fresh(name: &str) -> String {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    format!("{name}-{}-{t}", std::process::id())
+}
+
 fn ace() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_ace"));
     c.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
@@ -48,7 +57,7 @@ fn an_instruction_outside_the_rules_families_is_refused_with_the_arm_stopped() {
             "configs/sim-formula.toml",
             "-q",
             "--task",
-            "cli-test-refused",
+            fresh("cli-test-refused").as_str(),
             "bake a cake",
         ])
         .output()
@@ -66,7 +75,7 @@ fn an_instruction_outside_the_rules_families_is_refused_with_the_arm_stopped() {
             "configs/sim-formula.toml",
             "-q",
             "--task",
-            "cli-test-12",
+            fresh("cli-test-12").as_str(),
             "make an equation with the 12",
         ])
         .output()
@@ -176,7 +185,7 @@ fn ace_run_in_simulation_prints_the_fine_grained_score() {
             "--seed",
             "3",
             "--task",
-            "cli-test-score",
+            fresh("cli-test-score").as_str(),
             "make an equation that equals 7",
         ])
         .output()

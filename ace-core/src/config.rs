@@ -226,8 +226,20 @@ impl EngineConfig {
         if self.max_review_rounds == 0 {
             return bad("max_review_rounds", "expected at least 1");
         }
-        if self.planner_timeout_s.is_nan() || self.planner_timeout_s <= 0.0 {
-            return bad("planner_timeout_s", "expected a positive number of seconds");
+        if !(self.planner_timeout_s.is_finite()
+            && self.planner_timeout_s > 0.0
+            && self.planner_timeout_s <= 86_400.0)
+        {
+            return bad(
+                "planner_timeout_s",
+                "expected a positive number of seconds, at most 86400 (one day)",
+            );
+        }
+        if self.lost_frames == 0 {
+            return bad("lost_frames", "expected at least 1");
+        }
+        if self.dialogue_turns == 0 || self.dialogue_turns > 100_000 {
+            return bad("dialogue_turns", "expected 1 … 100000");
         }
         Ok(())
     }

@@ -62,10 +62,22 @@ pub struct JointLimits {
 
 impl JointLimits {
     /// Clamps `target` into the range and within `max_step` of `current`.
+    ///
+    /// Garbage never panics: a non-finite target holds `current`; a non-finite `current`
+    /// skips the step limit; NaN or inverted bounds and a NaN or negative step are ignored.
+    /// Only when both `current` and `target` are non-finite is the result NaN, which arms
+    /// refuse to send.
     pub fn clamp(&self, current: f64, target: f64) -> f64 {
-        let mut t = target.clamp(self.min, self.max);
-        if let Some(step) = self.max_step {
-            t = t.clamp(current - step, current + step);
+        let target = if target.is_finite() { target } else { current };
+        if !target.is_finite() {
+            return f64::NAN;
+        }
+        let (lo, hi) = (self.min.min(self.max), self.max.max(self.min));
+        let mut t = target.max(lo).min(hi);
+        if let Some(step) = self.max_step.filter(|s| s.is_finite() && *s >= 0.0)
+            && current.is_finite()
+        {
+            t = t.max(current - step).min(current + step);
         }
         t
     }
@@ -86,5 +98,16 @@ mod tests {
         assert_eq!(l.clamp(0.0, 5.0), 0.1);
         assert_eq!(l.clamp(0.95, 5.0), 1.0);
         assert_eq!(l.clamp(0.0, -0.05), -0.05);
+        // Garbage does not panic.
+        assert_eq!(l.clamp(0.5, f64::NAN), 0.5);
+        assert_eq!(l.clamp(f64::NAN, 0.7), 0.7);
+        assert!(l.clamp(f64::NAN, f64::INFINITY).is_nan());
+        let odd = JointLimits {
+            name: "j".into(),
+            min: f64::NAN,
+            max: 1.0,
+            max_step: Some(-1.0),
+        };
+        assert_eq!(odd.clamp(0.0, 5.0), 1.0);
     }
 }

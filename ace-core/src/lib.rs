@@ -34,7 +34,7 @@ pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Result};
 pub use frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
 pub use joints::{ActionChunk, JointCommand, JointLimits, JointState};
 pub use mask::{BBox, BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
-pub use memory::{Memory, ObjectRecord, Record, TaskId, TaskStatus};
+pub use memory::{Memory, ObjectRecord, Placement, Record, RunOrigin, TaskId, TaskStatus};
 pub use outcome::{Decision, Outcome, ReplanScope, StepReport};
 pub use registry::{BuildContext, Registry, Stack};
 pub use traits::{

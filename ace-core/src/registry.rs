@@ -323,6 +323,17 @@ impl Registry {
         r.memory("run-dir", |c: RunDirConfig, ctx| {
             Ok(Box::new(RunDirStore::new(ctx.resolve(c.path))))
         });
+        r.check_kind(Slot::Memory, "run-dir", |c: &RunDirConfig, stack| {
+            RunDirStore::new(stack.base_dir.join(&c.path))
+                .check_root()
+                .map_err(|e| {
+                    Error::config(format!(
+                        "{}: [memory] key `path`: {}",
+                        stack.source,
+                        e.message()
+                    ))
+                })
+        });
         r
     }
 
@@ -333,6 +344,25 @@ impl Registry {
     ) -> &mut Self {
         self.rules.push(Box::new(rule));
         self
+    }
+
+    /// Adds a check of one kind's typed config (ranges, files it names) that serde cannot do.
+    /// It runs in [`Registry::validate`] — so in `ace check`, and before every build — when
+    /// `slot` has `kind`.
+    pub fn check_kind<C: DeserializeOwned + 'static>(
+        &mut self,
+        slot: Slot,
+        kind: &str,
+        check: impl Fn(&C, &StackConfig) -> Result<()> + Send + Sync + 'static,
+    ) -> &mut Self {
+        let kind = kind.to_string();
+        self.rule(move |stack| {
+            let cfg = stack.slot(slot);
+            if cfg.kind != kind {
+                return Ok(());
+            }
+            check(&cfg.decode::<C>()?, stack)
+        })
     }
 
     /// Checks a parsed stack without building it: every kind known, every slot's keys decode

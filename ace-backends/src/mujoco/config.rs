@@ -40,6 +40,123 @@ impl Default for MujocoArmConfig {
     }
 }
 
+fn bad(source: &str, slot: &str, key: &str, why: impl std::fmt::Display) -> ace_core::Error {
+    ace_core::Error::config(format!(
+        "{source}: [{slot}] (kind = \"mujoco\") key `{key}`: {why}"
+    ))
+}
+
+fn in_range(v: f64, lo: f64, hi: f64) -> bool {
+    v.is_finite() && v > lo && v <= hi
+}
+
+impl MujocoArmConfig {
+    /// What serde cannot check: ranges, the scene file, the layout's cubes and bounds.
+    pub fn check(&self, source: &str, base_dir: &std::path::Path) -> ace_core::Result<()> {
+        let bad = |key: &str, why: String| Err(bad(source, "arm", key, why));
+        if !in_range(self.control_period_ms, 0.0, 1000.0) {
+            return bad(
+                "control_period_ms",
+                format!(
+                    "expected milliseconds in (0, 1000], found {}",
+                    self.control_period_ms
+                ),
+            );
+        }
+        if !in_range(self.max_step_rad, 0.0, std::f64::consts::PI) {
+            return bad(
+                "max_step_rad",
+                format!("expected radians in (0, π], found {}", self.max_step_rad),
+            );
+        }
+        if !in_range(self.gripper_open_rad, 0.0, std::f64::consts::PI) {
+            return bad(
+                "gripper_open_rad",
+                format!(
+                    "expected radians in (0, π], found {}",
+                    self.gripper_open_rad
+                ),
+            );
+        }
+        if let Some(q) = self
+            .rest_pose
+            .iter()
+            .find(|q| !q.is_finite() || q.abs() > 7.0)
+        {
+            return bad("rest_pose", format!("expected finite radians, found {q}"));
+        }
+        let l = &self.layout;
+        if !(l.radius.iter().all(|r| r.is_finite() && *r > 0.0) && l.radius[0] < l.radius[1]) {
+            return bad(
+                "layout.radius",
+                format!(
+                    "expected [nearest, farthest] metres with 0 < nearest < farthest, found {:?}",
+                    l.radius
+                ),
+            );
+        }
+        if !in_range(l.max_azimuth_deg, 0.0, 180.0) {
+            return bad(
+                "layout.max_azimuth_deg",
+                format!("expected degrees in (0, 180], found {}", l.max_azimuth_deg),
+            );
+        }
+        if !in_range(l.min_spacing, 0.0, 1.0) {
+            return bad(
+                "layout.min_spacing",
+                format!("expected metres in (0, 1], found {}", l.min_spacing),
+            );
+        }
+        if let Some(n) = self
+            .faults
+            .nudge_m
+            .iter()
+            .find(|n| !n.is_finite() || n.abs() > 1.0)
+        {
+            return bad(
+                "faults.nudge_m",
+                format!("expected metres within ±1, found {n}"),
+            );
+        }
+        // Unknown cubes, and a layout that cannot be drawn at all.
+        super::scene::layout(l, 0)
+            .map_err(|e| ace_core::Error::config(format!("{source}: {}", e.message())))?;
+        let scene = base_dir.join(&self.scene);
+        if !scene.is_file() {
+            return bad(
+                "scene",
+                format!("{} is not a readable file", scene.display()),
+            );
+        }
+        Ok(())
+    }
+}
+
+impl MujocoCameraConfig {
+    /// Image sizes within what offscreen rendering allows.
+    pub fn check(&self, source: &str) -> ace_core::Result<()> {
+        for (key, v) in [("width", self.width), ("height", self.height)] {
+            if !(1..=4096).contains(&v) {
+                return Err(bad(
+                    source,
+                    "camera",
+                    key,
+                    format!("expected 1 … 4096 pixels, found {v}"),
+                ));
+            }
+        }
+        if self.name.trim().is_empty() {
+            return Err(bad(
+                source,
+                "camera",
+                "name",
+                "expected a camera of the scene",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `[arm.faults]`: scripted trouble, so recovery can be tested.
 #[derive(Debug, Clone, Deserialize, PartialEq, Default)]
 #[serde(default, deny_unknown_fields)]

@@ -51,6 +51,16 @@ pub fn register(registry: &mut Registry) {
     registry.camera("mujoco", |cfg: MujocoCameraConfig, ctx| {
         Ok(Box::new(MujocoCamera::new(world(ctx)?, cfg)))
     });
+    registry.check_kind(
+        ace_core::Slot::Arm,
+        "mujoco",
+        |cfg: &MujocoArmConfig, stack| cfg.check(&stack.source, &stack.base_dir),
+    );
+    registry.check_kind(
+        ace_core::Slot::Camera,
+        "mujoco",
+        |cfg: &MujocoCameraConfig, stack| cfg.check(&stack.source),
+    );
     registry.rule(|stack| {
         let cam = stack.slot(ace_core::Slot::Camera);
         let arm = stack.slot(ace_core::Slot::Arm);

@@ -105,7 +105,9 @@ impl WorldHandle {
 
     /// The control period.
     pub(crate) fn control_period(&self) -> Duration {
-        Duration::from_secs_f64(self.config.control_period_ms / 1000.0)
+        // Checked to (0, 1000] ms when the stack is validated.
+        Duration::try_from_secs_f64(self.config.control_period_ms / 1000.0)
+            .unwrap_or(Duration::from_millis(20))
     }
 
     /// Starts the world thread (loads the scene); idempotent. Errors name the scene file.

@@ -311,7 +311,9 @@ impl VaPolicy for OnnxPolicy {
     async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk> {
         let remaining = self.budget.record(input.executed);
         let dt = match self.cfg.dt_ms {
-            Some(ms) => Duration::from_secs_f64(ms / 1000.0),
+            Some(ms) => {
+                Duration::try_from_secs_f64(ms / 1000.0).unwrap_or(Duration::from_millis(20))
+            }
             None => input.arm.control_period.max(Duration::from_millis(1)),
         };
         if remaining == Some(0) {

@@ -302,7 +302,8 @@ impl HttpClient {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.trim().parse::<f64>().ok())
             .filter(|s| s.is_finite() && *s >= 0.0)
-            .map(Duration::from_secs_f64);
+            // A server's word, not ours: never wait longer than a minute on it.
+            .map(|s| Duration::from_secs_f64(s.min(60.0)));
         let is_sse = resp
             .headers()
             .get(header::CONTENT_TYPE)

@@ -178,8 +178,14 @@ impl OpenAiConfig {
         if self.model.trim().is_empty() {
             return bad("model", "expected a model name".into());
         }
-        if self.timeout_s.is_nan() || self.timeout_s <= 0.0 {
-            return bad("timeout_s", "expected a positive number of seconds".into());
+        if !(self.timeout_s.is_finite() && self.timeout_s > 0.0 && self.timeout_s <= 86_400.0) {
+            return bad(
+                "timeout_s",
+                format!(
+                    "expected a positive number of seconds, at most 86400, found {}",
+                    self.timeout_s
+                ),
+            );
         }
         if self.max_tokens == 0 {
             return bad("max_tokens", "expected at least 1".into());
@@ -197,7 +203,7 @@ impl OpenAiConfig {
 
     /// The HTTP timeout.
     pub fn timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.timeout_s)
+        Duration::try_from_secs_f64(self.timeout_s.min(86_400.0)).unwrap_or(Duration::from_secs(60))
     }
 }
 

@@ -44,6 +44,11 @@ pub use wire::{
 
 /// Registers `[planner] kind = "openai"` with its typed config, [`OpenAiConfig`].
 pub fn register(registry: &mut Registry) {
+    registry.check_kind(
+        ace_core::Slot::Planner,
+        "openai",
+        |cfg: &OpenAiConfig, _| cfg.validate(),
+    );
     registry.planner("openai", |cfg: OpenAiConfig, _| {
         Ok(Box::new(OpenAiPlanner::new(cfg)?))
     });

@@ -65,6 +65,16 @@ pub fn formula_target(instruction: &str) -> Option<i64> {
     }
 }
 
+/// For a constraint-retrieval instruction, the side (`"left"` or `"right"`) each numbered cube
+/// must end on, by value (`None`: the instruction does not move it); `None` for other
+/// instructions. Scorers use it to judge an episode against the ground truth.
+pub fn retrieval_sides(instruction: &str) -> Option<impl Fn(i64) -> Option<&'static str>> {
+    match parse::family(instruction) {
+        Ok(parse::Family::Retrieval(rules)) => Some(move |v: i64| retrieval::side_for(&rules, v)),
+        _ => None,
+    }
+}
+
 /// Registers `[planner] kind = "rules"` with its typed config, [`RulesConfig`].
 pub fn register(registry: &mut Registry) {
     registry.planner("rules", |cfg: RulesConfig, _| {

@@ -495,6 +495,65 @@ pub(crate) fn family(instruction: &str) -> Result<Family> {
     if toks.is_empty() {
         return Err(unsupported(instruction, "the instruction is empty"));
     }
+    if let Some(why) = inexact(instruction, &toks) {
+        return Err(unsupported(instruction, &why));
+    }
+    let family = family_of(instruction, &toks)?;
+    if let Family::Retrieval(rules) = &family {
+        if let Some(words) = super::retrieval::dangling_comparison(&toks) {
+            return Err(unsupported(
+                instruction,
+                &format!(
+                    "\"{words}\" compares with no number; say which number (e.g. \"4 or more\")"
+                ),
+            ));
+        }
+        if let Some(n) = super::retrieval::unused_number(&toks, rules) {
+            return Err(unsupported(
+                instruction,
+                &format!(
+                    "it could not be read which cubes the number {n} selects (try \"put the cubes smaller than {n} on the left and the others on the right\")"
+                ),
+            ));
+        }
+    }
+    Ok(family)
+}
+
+/// What the cube world cannot hold exactly: fractions, negative numbers, numbers too large
+/// for any arithmetic here. The planner refuses rather than round, drop a sign or a bound.
+fn inexact(instruction: &str, toks: &[Tok]) -> Option<String> {
+    let chars: Vec<char> = instruction.chars().collect();
+    for w in chars.windows(3) {
+        if w[0].is_ascii_digit() && matches!(w[1], '.' | ',') && w[2].is_ascii_digit() {
+            return Some("it has a fractional number; the cubes hold whole numbers".into());
+        }
+    }
+    if has_word(toks, &["half", "halves", "quarter", "quarters", "point"]) {
+        return Some("it has a fractional number; the cubes hold whole numbers".into());
+    }
+    for (i, t) in toks.iter().enumerate() {
+        if let Tok::Word(w) = t
+            && w.chars().all(|c| c.is_ascii_digit())
+        {
+            return Some(format!("the number {w} is too large"));
+        }
+        if let Tok::Num(n) = t
+            && n.unsigned_abs() > 1_000_000
+        {
+            return Some(format!("the number {n} is too large"));
+        }
+        let sign = matches!(t, Tok::Sym('-')) || t.is_word("negative") || t.is_word("minus");
+        let operand_before = i > 0 && toks[i - 1].num().is_some();
+        if sign && !operand_before && toks.get(i + 1).is_some_and(|n| n.num().is_some()) {
+            return Some("it has a negative number; the cubes hold 0 to 9 and the equations here are read as written".into());
+        }
+    }
+    None
+}
+
+fn family_of(instruction: &str, toks: &[Tok]) -> Result<Family> {
+    let toks = toks.to_vec();
     let formula_noun = has_word(&toks, &FORMULA_NOUNS);
     let rules = super::retrieval::parse_rules(&toks);
     let has_constraint = rules

@@ -156,6 +156,59 @@ fn cmp_word(toks: &[Tok], i: usize) -> Option<(Cmp, usize)> {
     })
 }
 
+impl Pred {
+    /// The numbers this predicate compares with.
+    fn numbers(&self, out: &mut Vec<i64>) {
+        match self {
+            Pred::Cmp(_, n) | Pred::Multiple(n) => out.push(*n),
+            Pred::Between(a, b) => out.extend([*a, *b]),
+            Pred::Not(p) => p.numbers(out),
+            Pred::And(ps) | Pred::Or(ps) => ps.iter().for_each(|p| p.numbers(out)),
+            Pred::Even | Pred::Odd | Pred::Prime | Pred::All => {}
+        }
+    }
+}
+
+/// A number the instruction says that no parsed constraint uses ("cubes below two: left"
+/// read as "any cube"), so the plan would mean something else than what was said.
+pub(crate) fn unused_number(toks: &[Tok], rules: &[Rule]) -> Option<i64> {
+    let mut used = Vec::new();
+    for r in rules {
+        if let Some(p) = &r.pred {
+            p.numbers(&mut used);
+        }
+    }
+    toks.iter().filter_map(Tok::num).find(|n| !used.contains(n))
+}
+
+/// A comparison word with no number to compare with ("the bigger or equal ones"), described;
+/// the planner refuses such instructions rather than guess a bound.
+pub(crate) fn dangling_comparison(toks: &[Tok]) -> Option<String> {
+    let mut i = 0;
+    while i < toks.len() {
+        let Some((cmp, len)) = cmp_word(toks, i) else {
+            i += 1;
+            continue;
+        };
+        let after = toks[i + len..].iter().take(5).any(|t| t.num().is_some());
+        let before = toks[i.saturating_sub(3)..i]
+            .iter()
+            .any(|t| t.num().is_some());
+        // "except the 3", "other than 4": only a number after counts; bounds ("4 or more")
+        // may have theirs before.
+        let ok = after || (before && !matches!(cmp, Cmp::Ne));
+        if !ok {
+            let words: Vec<String> = toks[i..(i + len + 2).min(toks.len())]
+                .iter()
+                .filter_map(|t| t.word().map(str::to_string))
+                .collect();
+            return Some(words.join(" "));
+        }
+        i += len;
+    }
+    None
+}
+
 /// `lower` → "or less"; `upper` → "or more".
 fn bound_word(t: Option<&Tok>) -> Option<bool> {
     let w = t?.word()?;
@@ -497,6 +550,15 @@ fn assign<'c>(
     Ok(out)
 }
 
+/// The side a cube of value `v` belongs on under `rules`, if any rule moves it.
+pub(crate) fn side_for(rules: &[Rule], v: i64) -> Option<&'static str> {
+    rules
+        .iter()
+        .find(|r| r.pred.as_ref().is_some_and(|p| p.eval(v)))
+        .or_else(|| rules.iter().find(|r| r.pred.is_none()))
+        .map(|r| r.side.name())
+}
+
 /// The symbolic check: does `cube` belong on `side` under `rules`?
 fn satisfies(rules: &[Rule], side: Side, v: i64) -> bool {
     let hit = rules
@@ -596,6 +658,9 @@ pub(crate) fn plan(
     let hits =
         assign(rules, cubes).map_err(|w| Error::unsupported(w).with_operation("Planner::plan"))?;
     if hits.is_empty() {
+        let named_missing = rules
+            .iter()
+            .any(|r| matches!(r.pred, Some(Pred::Cmp(Cmp::Eq, _))));
         let asked: Vec<String> = rules
             .iter()
             .filter_map(|r| match &r.pred {
@@ -604,11 +669,20 @@ pub(crate) fn plan(
                 None => None,
             })
             .collect();
-        return Err(fail(format!(
+        let why = format!(
             "{} (numbers on the table: {})",
             asked.join("; "),
             scene::numbers_on_table(cubes)
-        )));
+        );
+        // A cube the instruction names is missing: an error. A constraint no cube meets: the
+        // task is already done, with nothing to move.
+        if named_missing {
+            return Err(fail(why));
+        }
+        return Ok(Plan {
+            message: Some(format!("nothing to move: {why}")),
+            steps: Vec::new(),
+        });
     }
     let mut ids = Ids::default();
     let mut steps = Vec::new();
@@ -635,10 +709,13 @@ pub(crate) fn plan(
         steps.push(step(&mut ids, None, rules, cube, side, &z));
     }
     if steps.is_empty() {
-        return Err(fail(format!(
-            "nothing to do: {} already in place",
-            in_place.join(", ")
-        )));
+        return Ok(Plan {
+            message: Some(format!(
+                "nothing to move: {} already in place",
+                in_place.join(", ")
+            )),
+            steps: Vec::new(),
+        });
     }
     Ok(Plan {
         message: Some(summary(rules, &hits, &z)),

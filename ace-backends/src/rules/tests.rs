@@ -487,12 +487,13 @@ fn retrieval_phrasings() {
 
 #[test]
 fn retrieval_errors_and_skips() {
-    let e = plan("put the cubes greater than 9 on the left").unwrap_err();
-    assert_eq!(e.kind(), ErrorKind::Perception);
+    // A constraint no cube meets: nothing to move, said plainly; not an error.
+    let p = plan("put the cubes greater than 9 on the left").unwrap();
+    assert!(p.steps.is_empty());
+    let m = p.message.unwrap();
     assert!(
-        e.message()
-            .contains("no cube on the table is greater than 9"),
-        "{e}"
+        m.contains("nothing to move") && m.contains("no cube on the table is greater than 9"),
+        "{m}"
     );
     let e = plan("put the 12 on the left").unwrap_err();
     assert!(e.message().contains("12 cube is not on the table"), "{e}");
@@ -509,8 +510,136 @@ fn retrieval_errors_and_skips() {
     let p = plan_on("put the cubes smaller than 3 on the left", objects.clone()).unwrap();
     assert_eq!(reads(&objects, &p.steps), "2");
     objects[1].zone = Some("left area".into());
-    let e = plan_on("put the cubes smaller than 3 on the left", objects).unwrap_err();
-    assert!(e.message().contains("already in place"), "{e}");
+    let p = plan_on("put the cubes smaller than 3 on the left", objects).unwrap();
+    assert!(p.steps.is_empty());
+    assert!(p.message.unwrap().contains("already in place"));
+}
+
+/// Instructions the rules planner cannot read exactly are refused, saying why, never guessed.
+#[test]
+fn inexact_instructions_are_refused_not_guessed() {
+    let refused: [(&str, &str); 34] = [
+        (
+            "cubes below two: left. the others: right",
+            "the number 2 selects",
+        ),
+        (
+            "put the cubes smaller than on the left",
+            "compares with no number",
+        ),
+        ("make an equation that equals -5", "negative"),
+        ("make an equation that equals − 5", "negative"),
+        ("build a formula equal to minus 3", "negative"),
+        ("make an equation that equals negative 2", "negative"),
+        ("make an equation that equals 7.5", "fractional"),
+        ("make an equation that equals 7,5", "fractional"),
+        (
+            "make an equation that equals seven and a half",
+            "fractional",
+        ),
+        ("create an expression that totals 3.0", "fractional"),
+        (
+            "make an equation that equals 99999999999999999999999",
+            "too large",
+        ),
+        ("make an equation that equals 5000000", "too large"),
+        (
+            "put the cubes smaller than 99999999999999999999 on the left",
+            "too large",
+        ),
+        ("put the cubes greater than -1 on the right", "negative"),
+        ("put the cubes smaller than 2.5 on the left", "fractional"),
+        (
+            "put the cubes below 4.5 on the left and the rest on the right",
+            "fractional",
+        ),
+        (
+            "put the bigger or equal ones on the right",
+            "compares with no number",
+        ),
+        (
+            "put the smaller ones on the left",
+            "compares with no number",
+        ),
+        (
+            "move the larger cubes to the right",
+            "compares with no number",
+        ),
+        (
+            "put the cubes that are at least as big on the left",
+            "compares with no number",
+        ),
+        (
+            "put the cubes at most on the left",
+            "compares with no number",
+        ),
+        (
+            "put the cubes greater or equal on the right",
+            "compares with no number",
+        ),
+        (
+            "put the higher numbers on the right and the rest on the left",
+            "compares with no number",
+        ),
+        (
+            "put everything except on the left",
+            "compares with no number",
+        ),
+        (
+            "put the cubes other than on the right",
+            "compares with no number",
+        ),
+        ("put the cubes under half on the left", "fractional"),
+        ("make an equation that equals a quarter", "fractional"),
+        ("make a formula whose result is -7", "negative"),
+        ("make the equation 3 + 4 = 7.0", "fractional"),
+        ("put cubes less than minus 2 on the left", "negative"),
+        ("put the cubes between -2 and 3 on the left", "negative"),
+        ("put the cubes from 1.5 to 4 on the right", "fractional"),
+        ("make an equation that equals 10000000000", "too large"),
+        (
+            "put the cubes smaller than 4000000 on the left",
+            "too large",
+        ),
+    ];
+    for (instruction, why) in refused {
+        let e = plan(instruction).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Unsupported, "{instruction}: {e}");
+        assert!(e.message().contains(why), "{instruction}: {e}");
+        assert!(
+            formula_target(instruction).is_none() && retrieval_sides(instruction).is_none(),
+            "{instruction}: scorers must not read it either"
+        );
+    }
+    // What stays exact still plans: subtraction, ranges with a hyphen, bounds with numbers.
+    for ok in [
+        "make an equation that equals 5 using 7 - 2",
+        "make 7 minus 2",
+        "put the cubes from 2-4 on the left and the rest on the right",
+        "put the cubes 4 or more on the right and the rest on the left",
+        "put the cubes greater than or equal to 4 on the right and the others on the left",
+        "put the cubes at least 4 on the right and the rest on the left",
+        "put every cube except the 3 on the left",
+    ] {
+        assert!(plan(ok).is_ok(), "{ok}: {:?}", plan(ok).err());
+    }
+    // "greater than or equal to 4" means 4 too: it goes right.
+    let p =
+        plan("put the cubes greater than or equal to 4 on the right and the others on the left")
+            .unwrap();
+    assert_eq!(
+        sides(&p),
+        (svec(&["1", "2", "3"]), svec(&["4", "5", "6", "7"]))
+    );
+    let p = plan("put the cubes at most 4 on the left and the others on the right").unwrap();
+    assert_eq!(
+        sides(&p),
+        (svec(&["1", "2", "3", "4"]), svec(&["5", "6", "7"]))
+    );
+}
+
+fn svec(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
 }
 
 // ---------------------------------------------------------------------------------------------

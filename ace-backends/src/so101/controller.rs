@@ -317,11 +317,24 @@ impl Controller {
         let c = self.ready(op)?;
         let now = Self::joint_state(c, &state);
         let current: [f64; 5] = std::array::from_fn(|i| now.positions[i]);
+        // A reading that is not a number (a calibration with a zero range, a garbled reply)
+        // leaves the step limit meaningless: refuse to move rather than jump.
+        if let Some(i) = (0..5)
+            .find(|&i| !current[i].is_finite())
+            .or_else(|| now.gripper.is_some_and(|g| !g.is_finite()).then_some(5))
+        {
+            return Err(Error::new(
+                ErrorKind::HardwareFault,
+                format!("joint {i} reads a non-finite position; nothing was sent"),
+            )
+            .with_operation(op));
+        }
         let clamped: [f64; 5] =
             std::array::from_fn(|i| c.limits[i].clamp(current[i], cmd.positions[i]));
         let target = ws.limit(&current, &clamped);
         let gripper = cmd.gripper.map(|g| {
             let cur = now.gripper.unwrap_or(g);
+            let step = if step.is_finite() { step.abs() } else { 0.0 };
             g.clamp(0.0, 1.0)
                 .clamp(cur - step, cur + step)
                 .clamp(0.0, 1.0)

@@ -67,10 +67,34 @@ fn bench_config(args: &BenchArgs, registry: &Registry) -> anyhow::Result<StackCo
 pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result<ExitCode> {
     let bank = Bank::load(&args.phrasings)?;
     let cfg = bench_config(&args, &registry)?;
+    // A signal interrupts the running trial (its arm stops) and is forwarded to every trial
+    // process; the bench then exits with 128 + the signal.
+    let engine = trial::HandleSlot::default();
+    let children: Children = Arc::default();
+    let caught = {
+        let (engine, children) = (engine.clone(), children.clone());
+        crate::signals::watch(move |num, name| {
+            eprintln!("\ninterrupted by {name}: stopping the trials");
+            if let Some(h) = engine.lock().unwrap_or_else(|p| p.into_inner()).as_ref() {
+                h.interrupt(name);
+            }
+            for pid in children.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+                // SAFETY: kill(2) on the pid of a child this process spawned and still waits for.
+                unsafe {
+                    libc::kill(*pid as libc::pid_t, num);
+                }
+            }
+        })
+        .context("cannot install the signal handlers")?
+    };
+    let interrupted = || caught.exit_code().map(ExitCode::from);
     if let Some(i) = args.only {
         let ep = bank::draw(&bank, args.task, args.seed, i);
-        let rec = trial::run_trial(&cfg, &registry, args.task, i, &ep).await?;
-        println!("{}", serde_json::to_string(&rec)?);
+        let rec = trial::run_trial(&cfg, &registry, args.task, i, &ep, &engine).await;
+        if let Some(code) = interrupted() {
+            return Ok(code);
+        }
+        println!("{}", serde_json::to_string(&rec?)?);
         return Ok(ExitCode::SUCCESS);
     }
     let bar = indicatif::ProgressBar::new(args.trials as u64);
@@ -86,16 +110,25 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
         let mut out = Vec::new();
         for i in 0..args.trials {
             let ep = bank::draw(&bank, args.task, args.seed, i);
-            out.push(
-                trial::run_trial(&cfg, &registry, args.task, i, &ep)
-                    .await
-                    .with_context(|| format!("trial {i}"))?,
-            );
+            let rec = trial::run_trial(&cfg, &registry, args.task, i, &ep, &engine).await;
+            if let Some(code) = interrupted() {
+                bar.finish_and_clear();
+                return Ok(code);
+            }
+            out.push(rec.with_context(|| format!("trial {i}"))?);
             bar.inc(1);
         }
         out
     } else {
-        parallel(&args, &bar)?
+        let (a, b, c) = (args.clone(), bar.clone(), caught.clone());
+        let r = tokio::task::spawn_blocking(move || parallel(&a, &b, &children, &c))
+            .await
+            .context("the trial runner failed")?;
+        if let Some(code) = interrupted() {
+            bar.finish_and_clear();
+            return Ok(code);
+        }
+        r?
     };
     bar.finish_and_clear();
     let noise = cfg
@@ -128,8 +161,17 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
     Ok(ExitCode::SUCCESS)
 }
 
-/// Runs trials in child processes of this same binary, `jobs` at a time.
-fn parallel(args: &BenchArgs, bar: &indicatif::ProgressBar) -> anyhow::Result<Vec<TrialRecord>> {
+/// The pids of the trial processes running now.
+type Children = Arc<Mutex<Vec<u32>>>;
+
+/// Runs trials in child processes of this same binary, `jobs` at a time; starts no new one
+/// once a signal was caught.
+fn parallel(
+    args: &BenchArgs,
+    bar: &indicatif::ProgressBar,
+    children: &Children,
+    caught: &crate::signals::Caught,
+) -> anyhow::Result<Vec<TrialRecord>> {
     let exe =
         std::env::current_exe().context("cannot find the ace binary to run trials in parallel")?;
     let next = Arc::new(Mutex::new(0usize));
@@ -148,7 +190,7 @@ fn parallel(args: &BenchArgs, bar: &indicatif::ProgressBar) -> anyhow::Result<Ve
                 loop {
                     let i = {
                         let mut n = next.lock().unwrap();
-                        if *n >= args.trials {
+                        if *n >= args.trials || caught.signal().is_some() {
                             return;
                         }
                         *n += 1;
@@ -169,7 +211,17 @@ fn parallel(args: &BenchArgs, bar: &indicatif::ProgressBar) -> anyhow::Result<Ve
                     if let Some(a) = &args.approval {
                         cmd.arg("--approval").arg(a);
                     }
-                    let out = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).output();
+                    let out = cmd
+                        .stdout(Stdio::piped())
+                        .stderr(Stdio::piped())
+                        .spawn()
+                        .and_then(|child| {
+                            let pid = child.id();
+                            children.lock().unwrap().push(pid);
+                            let out = child.wait_with_output();
+                            children.lock().unwrap().retain(|p| *p != pid);
+                            out
+                        });
                     match out {
                         Ok(o) if o.status.success() => {
                             let line = o

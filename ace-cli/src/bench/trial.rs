@@ -124,13 +124,18 @@ fn in_zone(truth: &SimTruth, id: &str, zone: &str) -> bool {
     }
 }
 
-/// Runs one trial of `cfg` (already set up for the bench) on `ep`.
+/// Where a running trial's engine handle is kept, so a signal can interrupt it.
+pub type HandleSlot = std::sync::Arc<std::sync::Mutex<Option<ace_core::EngineHandle>>>;
+
+/// Runs one trial of `cfg` (already set up for the bench) on `ep`; its engine's handle is put
+/// in `handle` while it runs.
 pub async fn run_trial(
     cfg: &StackConfig,
     registry: &Registry,
     task: Task,
     index: usize,
     ep: &Episode,
+    handle: &HandleSlot,
 ) -> anyhow::Result<TrialRecord> {
     let mut cfg = cfg.clone();
     let mut arm = cfg.slot(Slot::Arm).keys.clone();
@@ -160,6 +165,7 @@ pub async fn run_trial(
     let frame = camera.capture().await?;
     let layout = positions(&world.truth().await?);
     let mut engine = Engine::new(stack);
+    *handle.lock().unwrap_or_else(|p| p.into_inner()) = Some(engine.handle());
     let mut rx = engine.subscribe();
     let task_id = TaskId::new(format!("bench-{index}"));
     let result = engine.run(task_id.clone(), ep.instruction.clone()).await;
@@ -351,6 +357,50 @@ pub fn formula_score(
     }
     let (roles, final_slots) = formula_roles(&runs, mem, truth);
     fine_grained(target, &roles, &final_slots)
+}
+
+/// What the simulator's ground truth says of a finished task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruth {
+    /// Whether the final scene satisfies the instruction.
+    pub satisfied: bool,
+    /// Formula tasks: the fine-grained score out of 20.
+    pub score: Option<u32>,
+    /// Whether the engine's own verdict (succeeded or not) agrees.
+    pub agrees: bool,
+}
+
+/// Judges a finished `ace run` against the ground truth, for the two task families; `None`
+/// for instructions outside them.
+pub fn judge(
+    events: &[ace_core::Event],
+    mem: &Memory,
+    truth: &SimTruth,
+    engine_succeeded: bool,
+) -> Option<GroundTruth> {
+    let instruction = &mem.live.instruction;
+    let (satisfied, score) = if let Some(target) = ace_backends::rules::formula_target(instruction)
+    {
+        let fgs = formula_score(events, mem, truth, target);
+        (fgs.equation == 2, Some(fgs.total))
+    } else if let Some(side_of) = ace_backends::rules::retrieval_sides(instruction) {
+        let ok = truth
+            .objects
+            .iter()
+            .filter_map(|o| o.symbol.parse::<i64>().ok().map(|v| (o, v)))
+            .all(|(o, v)| match side_of(v) {
+                Some(side) => in_zone(truth, &o.id, &format!("{side}_area")),
+                None => true,
+            });
+        (ok, None)
+    } else {
+        return None;
+    };
+    Some(GroundTruth {
+        satisfied,
+        score,
+        agrees: satisfied == engine_succeeded,
+    })
 }
 
 /// (step, object the arm went for, verified outcome) of one execution.

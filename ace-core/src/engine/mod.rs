@@ -438,7 +438,6 @@ impl Run {
                         self.task, have.seed, have.stack, want.seed, want.stack
                     )));
                 }
-                self.owned.store(true, Ordering::SeqCst);
                 self.emit(
                     None,
                     EventKind::TaskStarted {
@@ -447,8 +446,16 @@ impl Run {
                     },
                 );
                 if self.mem.live.status != TaskStatus::Running {
-                    return Ok(());
+                    // Its journal is closed; the scene now is another task's business.
+                    return Err(Error::new(
+                        ErrorKind::NotReady,
+                        format!(
+                            "task `{}` already finished ({:?}); nothing to resume",
+                            self.task, self.mem.live.status
+                        ),
+                    ));
                 }
+                self.owned.store(true, Ordering::SeqCst);
                 // The world may have changed while nobody watched: look again.
                 let frame = self.perception.capture().await?;
                 self.survey(&frame).await?;
@@ -562,7 +569,10 @@ impl Run {
         &self,
         fut: impl std::future::Future<Output = Result<Plan>> + Send + 'static,
     ) -> Result<Plan> {
-        let timeout = Duration::from_secs_f64(self.parts.config.planner_timeout_s);
+        // Validated to (0, 1 day]; a config built in code without validation cannot panic here.
+        let timeout = Duration::try_from_secs_f64(self.parts.config.planner_timeout_s)
+            .unwrap_or(Duration::from_secs(120))
+            .min(Duration::from_secs(86_400));
         let child = spawn_child(tokio::time::timeout(timeout, fut));
         tokio::select! {
             r = child.join() => match r? {
