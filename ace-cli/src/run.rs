@@ -121,14 +121,14 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
     drop(engine);
     let _ = printer.await;
     let events = collected.await.unwrap_or_default();
-    if let (Err(e), Some(code)) = (&result, caught.exit_code()) {
-        if e.kind() == ace_core::ErrorKind::Cancelled {
-            eprintln!(
-                "arm stopped; task {task} was interrupted. Continue it with: ace run --config {} --resume {task}",
-                args.config.display()
-            );
-            return Ok(ExitCode::from(code));
-        }
+    if let (Err(e), Some(code)) = (&result, caught.exit_code())
+        && e.kind() == ace_core::ErrorKind::Cancelled
+    {
+        eprintln!(
+            "arm stopped; task {task} was interrupted. Continue it with: ace run --config {} --resume {task}",
+            args.config.display()
+        );
+        return Ok(ExitCode::from(code));
     }
     let summary = result?;
     let out = |line: String| {

@@ -202,3 +202,173 @@ fn ace_run_in_simulation_prints_the_fine_grained_score() {
         .unwrap_or_else(|| panic!("no score line: {stdout}"));
     assert!(line.contains("/ 20") && line.contains("target 7"), "{line}");
 }
+
+/// A stack like the shipped formula one with one line replaced, written beside it (so its
+/// relative paths still resolve).
+fn variant(name: &str, from: &str, to: &str) -> std::path::PathBuf {
+    let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let text = std::fs::read_to_string(root.join("configs/sim-formula.toml")).unwrap();
+    assert!(text.contains(from), "{from}");
+    let dir = root.join("target/cli-test-configs");
+    std::fs::create_dir_all(&dir).unwrap();
+    // Relative paths in the copy resolve from target/cli-test-configs like from configs/.
+    let text = text.replace(from, to).replace("\"../", "\"../../");
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn check_refuses_what_run_would_refuse() {
+    let runs_file = std::env::temp_dir().join(format!("ace-runs-file-{}", std::process::id()));
+    std::fs::write(&runs_file, "not a directory").unwrap();
+    let runs_path = format!("path = {:?}", runs_file.join("runs").display().to_string());
+    let cases: Vec<(&str, &str, String, &str)> = vec![
+        (
+            "scene",
+            "scene = \"../assets/scenes/number_cubes.xml\"",
+            "scene = \"../assets/scenes/missing.xml\"".into(),
+            "missing.xml",
+        ),
+        (
+            "cube",
+            "cubes = [\"1\", \"2\", \"3\", \"4\", \"5\", \"6\", \"+\", \"-\"]",
+            "cubes = [\"1\", \"12\"]".into(),
+            "unknown cube `12`",
+        ),
+        ("width", "width = 320", "width = 0".into(), "width"),
+        (
+            "period",
+            "control_period_ms = 20.0",
+            "control_period_ms = 0.0".into(),
+            "control_period_ms",
+        ),
+        (
+            "period-nan",
+            "control_period_ms = 20.0",
+            "control_period_ms = nan".into(),
+            "control_period_ms",
+        ),
+        (
+            "lost",
+            "lost_frames = 40",
+            "lost_frames = 0".into(),
+            "lost_frames",
+        ),
+        (
+            "radius",
+            "[arm.layout]",
+            "[arm.layout]\nradius = [nan, 0.2]".into(),
+            "layout.radius",
+        ),
+        (
+            "timeout",
+            "lost_frames = 40",
+            "lost_frames = 40\nplanner_timeout_s = 1e300".into(),
+            "planner_timeout_s",
+        ),
+        ("memory", "path = \"../runs\"", runs_path, "not a directory"),
+    ];
+    for (name, from, to, expect) in cases {
+        let p = variant(&format!("check-{name}"), from, &to);
+        let out = ace().args(["check", p.to_str().unwrap()]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(expect), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+    }
+    let _ = std::fs::remove_file(&runs_file);
+}
+
+#[test]
+fn a_closed_pipe_ends_quietly() {
+    let mut child = ace()
+        .args(["kinds"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // like `ace kinds | head -0`
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_ne!(out.status.code(), Some(101), "{err}");
+}
+
+#[test]
+fn sigterm_stops_the_arm_journals_an_interruption_and_the_task_resumes() {
+    let task = fresh("cli-test-sigterm");
+    let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let journal = root.join("runs").join(&task).join("journal.jsonl");
+    let child = ace()
+        .args([
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "-q",
+            "--task",
+            task.as_str(),
+        ])
+        .arg("make an equation that equals 7")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the first step is under way (its mask is journaled), then SIGTERM.
+    let t = std::time::Instant::now();
+    while !std::fs::read_to_string(&journal).is_ok_and(|j| j.contains("\"mask-set\"")) {
+        assert!(t.elapsed().as_secs() < 120, "the run never started a step");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on the pid of the child this test spawned.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{err}");
+    assert!(err.contains("SIGTERM") && err.contains("--resume"), "{err}");
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let last = text.lines().last().unwrap();
+    assert!(
+        last.contains("\"interrupted\"") && last.contains("SIGTERM"),
+        "{last}"
+    );
+    // A second plain run may not take the name; the resume finishes the task.
+    let out = ace()
+        .args([
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "-q",
+            "--task",
+            task.as_str(),
+            "x",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("already exists"));
+    let out = ace()
+        .args([
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "-q",
+            "--resume",
+            task.as_str(),
+        ])
+        .args(["--json", "-"])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    assert_eq!(out.status.code(), Some(0), "{v:#}");
+    assert_eq!(v["success"], true);
+    assert_eq!(v["ground_truth"]["satisfied"], true);
+    assert_eq!(v["ground_truth"]["score"], 20);
+    assert!(
+        v["wall_s"].is_f64() && v["stage_time_s"]["execute"].is_f64(),
+        "{v:#}"
+    );
+}

@@ -31,6 +31,49 @@ pub struct Aggregate {
     pub wall_s_per_episode: f64,
     /// Failures by cause.
     pub failures: BTreeMap<String, usize>,
+    /// The engine's verdict against the ground truth.
+    pub verifier: Verifier,
+}
+
+/// The engine's own verdict ("succeeded") against the ground truth, over the trials.
+#[derive(Debug, Clone, Copy, Serialize, Default, PartialEq)]
+pub struct Verifier {
+    /// The engine said succeeded and the truth agrees.
+    pub true_successes: usize,
+    /// The engine said succeeded, the truth denies: the bar is zero.
+    pub false_successes: usize,
+    /// The engine did not say succeeded, the truth says the task is done.
+    pub missed_successes: usize,
+    /// Neither.
+    pub true_failures: usize,
+    /// true / (true + false successes); 1 when the engine claimed none.
+    pub precision: f64,
+    /// true / (true + missed successes); 1 when the truth had none.
+    pub recall: f64,
+}
+
+impl Verifier {
+    fn of(r: &[TrialRecord]) -> Self {
+        let mut v = Verifier::default();
+        for t in r {
+            match (t.status == "Succeeded", t.success) {
+                (true, true) => v.true_successes += 1,
+                (true, false) => v.false_successes += 1,
+                (false, true) => v.missed_successes += 1,
+                (false, false) => v.true_failures += 1,
+            }
+        }
+        let ratio = |a: usize, b: usize| {
+            if a + b == 0 {
+                1.0
+            } else {
+                a as f64 / (a + b) as f64
+            }
+        };
+        v.precision = ratio(v.true_successes, v.false_successes);
+        v.recall = ratio(v.true_successes, v.missed_successes);
+        v
+    }
 }
 
 fn rate(k: usize, n: usize) -> (f64, f64, f64) {
@@ -85,6 +128,7 @@ pub fn aggregate(task: Task, r: &[TrialRecord]) -> Aggregate {
         retries_per_episode: r.iter().map(|t| t.retries as f64).sum::<f64>() / nf,
         wall_s_per_episode: r.iter().map(|t| t.wall_s).sum::<f64>() / nf,
         failures,
+        verifier: Verifier::of(r),
     }
 }
 
@@ -128,6 +172,11 @@ pub fn markdown(
     s.push_str(&format!(
         "\n{} trials, approval `{approval}`, grounder noise {noise}\nstep grounding accuracy {:.1} %, reviews per step {:.2}, replanning rate {:.0} %, retries per episode {:.2}, wall {:.1} s per episode\n",
         a.n, a.step_grounding_accuracy * 100.0, a.approvals_per_step, a.replanning_rate * 100.0, a.retries_per_episode, a.wall_s_per_episode
+    ));
+    let v = &a.verifier;
+    s.push_str(&format!(
+        "verifier against the ground truth: {} true successes, {} false successes, {} missed, {} true failures (precision {:.1} %, recall {:.1} %)\n",
+        v.true_successes, v.false_successes, v.missed_successes, v.true_failures, v.precision * 100.0, v.recall * 100.0
     ));
     if !a.failures.is_empty() {
         let f: Vec<String> = a.failures.iter().map(|(k, v)| format!("{k} {v}")).collect();

@@ -58,6 +58,49 @@ pub fn base_point(region: &BinaryMask) -> Option<PixelPoint> {
         .map(|c| PixelPoint::new(c.x, c.y + base_offset(region)))
 }
 
+/// Where an object stands, as a pixel. With depth and the camera's pose the object's pixels are
+/// lifted into the world: the mean x, y of its highest points (an upright object's top, centred
+/// over its base) at the height of its lowest point (the surface it stands on), projected back
+/// into the image. Without them, the image heuristic [`base_point`].
+pub fn standing_point(region: &BinaryMask, frame: &crate::frame::Frame) -> Option<PixelPoint> {
+    lifted_standing_point(region, frame).or_else(|| base_point(region))
+}
+
+fn lifted_standing_point(region: &BinaryMask, frame: &crate::frame::Frame) -> Option<PixelPoint> {
+    let depth = frame.depth.as_ref()?;
+    let pose = frame.extrinsics?;
+    if depth.size() != region.size() {
+        return None;
+    }
+    let b = region.bbox()?;
+    let mut points = Vec::new();
+    for y in b.y0..b.y1 {
+        for x in b.x0..b.x1 {
+            if !region.get(x, y) {
+                continue;
+            }
+            let Some(d) = depth.at(x, y) else { continue };
+            if let Some(p) = frame.world_point(PixelPoint::new(x as f32, y as f32), d) {
+                points.push(p);
+            }
+        }
+    }
+    if points.len() < 4 {
+        return None;
+    }
+    let top = points.iter().map(|p| p.z).fold(f64::MIN, f64::max);
+    let bottom = points.iter().map(|p| p.z).fold(f64::MAX, f64::min);
+    // The top: points within 4 mm of the highest.
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+    for p in points.iter().filter(|p| p.z >= top - 0.004) {
+        sx += p.x;
+        sy += p.y;
+        n += 1.0;
+    }
+    let foot = nalgebra::Point3::new(sx / n, sy / n, bottom);
+    frame.intrinsics.project(&(pose.inverse() * foot))
+}
+
 /// Where the footprint's centroid goes so the object stands in a zone: its base point on the
 /// free spot nearest the zone's centroid (inside the zone, the footprint clear of `occupied`
 /// and in the image); the zone's centroid when no spot is free.

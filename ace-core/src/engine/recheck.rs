@@ -114,8 +114,8 @@ impl Run {
         Ok(Ok(()))
     }
 
-    /// Whether the object's base point lies in the zone `name` as grounded on `frame`;
-    /// `None` without a zone.
+    /// Whether the object stands in the zone `name` as grounded on `frame` (its
+    /// [`standing_point`](place::standing_point)); `None` without a zone.
     pub(super) async fn in_zone(
         &self,
         zone: Option<&str>,
@@ -134,8 +134,8 @@ impl Run {
         let Some(zone) = zone else {
             return Ok(Some(false));
         };
-        Ok(Some(place::base_point(region).is_some_and(|p| {
-            p.x >= 0.0 && p.y >= 0.0 && zone.mask.get(p.x.round() as u32, p.y.round() as u32)
-        })))
+        Ok(Some(place::standing_point(region, frame).is_some_and(
+            |p| p.x >= 0.0 && p.y >= 0.0 && zone.mask.get(p.x.round() as u32, p.y.round() as u32),
+        )))
     }
 }
