@@ -138,9 +138,7 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
             println!("{line}");
         }
     };
-    if !quiet {
-        print_summary(&summary, &out);
-    }
+    print_summary(&summary, &out);
     // In simulation the task is judged against the ground truth too.
     let ground_truth = match sim {
         Some(world) => {

@@ -140,9 +140,12 @@ fn bench_smoke_two_trials_per_task_and_the_json_shape() {
             "retries_per_episode",
             "wall_s_per_episode",
             "failures",
+            "verifier",
         ] {
             assert!(agg.get(key).is_some(), "{task}: aggregate lacks `{key}`");
         }
+        // The engine's verdict against the truth: the bar is no false success.
+        assert_eq!(agg["verifier"]["false_successes"], 0, "{task}: {agg:#}");
         let records = v["records"].as_array().unwrap();
         assert_eq!(records.len(), 2);
         for r in records {
