@@ -235,6 +235,45 @@ fn dls(
     Vector5::from_iterator(dq.iter().copied())
 }
 
+/// The jaws close along the cube face normal nearest the radial direction from the shoulder:
+/// a square's faces repeat every 90°, and the radial choice keeps the wrist roll small.
+pub fn closing_direction(pick: Point3<f64>, yaw: f64) -> Vector3<f64> {
+    let radial = pick.y.atan2(pick.x - SHOULDER_X);
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let best = (0..4)
+        .map(|k| yaw + k as f64 * quarter)
+        .min_by(|a, b| {
+            let d = |v: f64| {
+                // Distance modulo 180°: closing either way grips the same two faces.
+                let x = (v - radial).rem_euclid(std::f64::consts::PI);
+                x.min(std::f64::consts::PI - x)
+            };
+            d(*a).total_cmp(&d(*b))
+        })
+        .unwrap_or(yaw);
+    Vector3::new(best.cos(), best.sin(), 0.0)
+}
+
+/// How far the arm misses a top-down grasp of an object centred at `centre` (rotated `yaw`
+/// about z), metres: the larger IK position error of the grasp and of the approach point
+/// `approach` above it, with the jaws along [`closing_direction`]. Layouts use it so every
+/// object starts where the arm can pick it.
+pub fn top_down_reach_error(centre: Point3<f64>, yaw: f64, approach: f64) -> f64 {
+    let closing = closing_direction(centre, yaw);
+    let target = |p: Point3<f64>| IkTarget {
+        position: p,
+        down_weight: 1.0,
+        closing_dir: Some(closing),
+        tool_offset: 0.006,
+    };
+    let above = solve(
+        &target(centre + Vector3::z() * approach),
+        &seed_towards(&centre),
+    );
+    let at = solve(&target(centre), &above.q);
+    above.position_error.max(at.position_error)
+}
+
 /// A seed for IK towards `p`: pan pointed at the target, the rest at a folded-over pose.
 pub fn seed_towards(p: &Point3<f64>) -> [f64; ARM_JOINTS] {
     // The pan joint's axis points down (world −z), so positive pan turns towards −y.

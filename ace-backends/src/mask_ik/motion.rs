@@ -134,24 +134,7 @@ impl Builder {
     }
 }
 
-/// The jaws close along the cube face normal nearest the radial direction from the shoulder:
-/// a square's faces repeat every 90°, and the radial choice keeps the wrist roll small.
-pub fn closing_direction(pick: Point3<f64>, yaw: f64) -> Vector3<f64> {
-    let radial = pick.y.atan2(pick.x - kinematics::SHOULDER_X);
-    let quarter = std::f64::consts::FRAC_PI_2;
-    let best = (0..4)
-        .map(|k| yaw + k as f64 * quarter)
-        .min_by(|a, b| {
-            let d = |v: f64| {
-                // Distance modulo 180°: closing either way grips the same two faces.
-                let x = (v - radial).rem_euclid(std::f64::consts::PI);
-                x.min(std::f64::consts::PI - x)
-            };
-            d(*a).total_cmp(&d(*b))
-        })
-        .unwrap_or(yaw);
-    Vector3::new(best.cos(), best.sin(), 0.0)
-}
+pub use crate::kinematics::closing_direction;
 
 /// Plans the whole primitive from the current joints to the rest pose.
 pub fn plan(

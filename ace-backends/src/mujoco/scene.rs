@@ -117,6 +117,14 @@ const KEEP_OUT: [(f64, f64, f64, f64); 3] = [
 
 const SHOULDER_X: f64 = 0.0388;
 
+/// Height above a cube of the approach point a reachable layout spot needs (`mask-ik`'s default
+/// approach height), metres.
+const APPROACH_M: f64 = 0.06;
+
+/// A layout spot is reachable when the top-down grasp and its approach miss by no more than
+/// this (a quarter of `mask-ik`'s 20 mm refusal limit), metres.
+const MAX_REACH_ERROR_M: f64 = 0.005;
+
 /// Places the episode's cubes: no overlaps, all reachable, seeded.
 pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
     let all = catalogue();
@@ -149,7 +157,10 @@ pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
         rng.shuffle(&mut chosen);
         chosen.truncate(cfg.count);
     }
-    let margin = CUBE_SIZE * 0.75;
+    // Clear of the zones by a cube's width (was ¾ of one): the open jaws reach past a cube
+    // placed in a zone and knocked cubes waiting next to it. The full jaw span (35 mm) leaves no
+    // room for seven cubes in the reachable annulus.
+    let margin = CUBE_SIZE;
     let mut placed: Vec<PlacedCube> = Vec::new();
     for spec in chosen {
         let mut ok = None;
@@ -173,12 +184,19 @@ pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
             }) {
                 continue;
             }
+            // Only where the arm can pick it top-down, with margin to the policy's limit (the
+            // wrist roll the yaw asks for hardly changes the reach; checked at yaw 0).
+            let centre = nalgebra::Point3::new(xy[0], xy[1], CUBE_SIZE / 2.0);
+            if crate::kinematics::top_down_reach_error(centre, 0.0, APPROACH_M) > MAX_REACH_ERROR_M
+            {
+                continue;
+            }
             ok = Some(xy);
             break;
         }
         let xy = ok.ok_or_else(|| {
             Error::config(format!(
-                "[arm] layout: no free spot for {} after 5000 tries; place fewer cubes or lower min_spacing",
+                "[arm] layout: no free spot within the arm's reach for {} after 5000 tries; place fewer cubes, lower min_spacing or narrow radius / max_azimuth_deg",
                 spec.id
             ))
         })?;
@@ -318,6 +336,27 @@ mod tests {
             }
         }
         assert_ne!(layout(&cfg, 4).unwrap(), a);
+        // Every cube of every layout is where the arm reaches it top-down: 200 seeds of the
+        // bench's draw (5 digits of 0–9 plus two operators).
+        let bench = LayoutConfig {
+            cubes: ["0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "+", "-"]
+                .map(String::from)
+                .to_vec(),
+            count: 7,
+            ..cfg.clone()
+        };
+        for seed in 0..200 {
+            for p in layout(&bench, seed).unwrap() {
+                let c = nalgebra::Point3::new(p.xy[0], p.xy[1], CUBE_SIZE / 2.0);
+                let e = crate::kinematics::top_down_reach_error(c, p.yaw, APPROACH_M);
+                assert!(
+                    e <= 0.01,
+                    "seed {seed}: {} at {:?} misses by {e}",
+                    p.spec.id,
+                    p.xy
+                );
+            }
+        }
         let sub = LayoutConfig {
             cubes: vec!["3".into(), "+".into(), "4".into()],
             ..cfg.clone()

@@ -500,6 +500,7 @@ pub(crate) fn family(instruction: &str) -> Result<Family> {
     }
     let family = family_of(instruction, &toks)?;
     if let Family::Retrieval(rules) = &family {
+        let toks = super::retrieval::normalise(&toks);
         if let Some(words) = super::retrieval::dangling_comparison(&toks) {
             return Err(unsupported(
                 instruction,

@@ -400,7 +400,63 @@ fn and(a: Pred, b: Pred) -> Pred {
 }
 
 /// Parses the side rules of a retrieval instruction; `Ok(empty)` when it names no side.
+/// Two common forms read as their plain equivalents before parsing:
+/// - a colon before a side ("cubes below 5: left. the others: right") joins the constraint and
+///   its side instead of splitting them;
+/// - a bound with no number of its own that follows one with a number ("smaller than 6 to the
+///   right and bigger or equal ones to the left") takes that number ("bigger or equal 6").
+pub(crate) fn normalise(toks: &[Tok]) -> Vec<Tok> {
+    let is_side = |t: &Tok| t.is_word("left") || t.is_word("right");
+    let mut out: Vec<Tok> = Vec::with_capacity(toks.len() + 2);
+    for (i, t) in toks.iter().enumerate() {
+        if *t == Tok::Sym(':')
+            && toks[i + 1..]
+                .iter()
+                .take(3)
+                .take_while(|t| !t.is_punct())
+                .any(is_side)
+        {
+            continue;
+        }
+        out.push(t.clone());
+    }
+    let mut i = 0;
+    let mut last_number: Option<i64> = None;
+    while i < out.len() {
+        if let Some(n) = out[i].num() {
+            last_number = Some(n);
+            i += 1;
+            continue;
+        }
+        let Some((cmp, len)) = cmp_word(&out, i) else {
+            i += 1;
+            continue;
+        };
+        let bound = !matches!(cmp, Cmp::Eq | Cmp::Ne);
+        let after = out[i + len..].iter().take(5).any(|t| t.num().is_some());
+        let before = out[i.saturating_sub(3)..i]
+            .iter()
+            .any(|t| t.num().is_some());
+        if let (true, false, false, Some(n)) = (bound, after, before, last_number) {
+            let mut j = i + len;
+            while out.get(j).is_some_and(|t| {
+                ["or", "equal", "equals", "than", "to"]
+                    .iter()
+                    .any(|w| t.is_word(w))
+            }) {
+                j += 1;
+            }
+            out.insert(j, Tok::Num(n));
+            i = j + 1;
+            continue;
+        }
+        i += len;
+    }
+    out
+}
+
 pub(crate) fn parse_rules(toks: &[Tok]) -> std::result::Result<Vec<Rule>, String> {
+    let toks = &normalise(toks);
     let mut clauses: Vec<Clause> = Vec::new();
     let mut cur = Clause::default();
     let mut or_next = false;

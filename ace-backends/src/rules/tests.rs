@@ -518,11 +518,8 @@ fn retrieval_errors_and_skips() {
 /// Instructions the rules planner cannot read exactly are refused, saying why, never guessed.
 #[test]
 fn inexact_instructions_are_refused_not_guessed() {
-    let refused: [(&str, &str); 34] = [
-        (
-            "cubes below two: left. the others: right",
-            "the number 2 selects",
-        ),
+    let refused: Vec<(&str, &str)> = vec![
+        ("build an equation equal to 2.25", "fractional"),
         (
             "put the cubes smaller than on the left",
             "compares with no number",
@@ -602,8 +599,11 @@ fn inexact_instructions_are_refused_not_guessed() {
             "too large",
         ),
     ];
+    assert!(refused.len() >= 30);
     for (instruction, why) in refused {
-        let e = plan(instruction).unwrap_err();
+        let e = plan(instruction)
+            .err()
+            .unwrap_or_else(|| panic!("{instruction}: planned"));
         assert_eq!(e.kind(), ErrorKind::Unsupported, "{instruction}: {e}");
         assert!(e.message().contains(why), "{instruction}: {e}");
         assert!(
@@ -623,6 +623,29 @@ fn inexact_instructions_are_refused_not_guessed() {
     ] {
         assert!(plan(ok).is_ok(), "{ok}: {:?}", plan(ok).err());
     }
+    // The colon form and a bound that takes the number of the one before it.
+    let p = plan("cubes below four: left. the others: right").unwrap();
+    assert_eq!(
+        sides(&p),
+        (svec(&["1", "2", "3"]), svec(&["4", "5", "6", "7"]))
+    );
+    let p = plan("cubes below 4: right. the others: left").unwrap();
+    assert_eq!(
+        sides(&p),
+        (svec(&["4", "5", "6", "7"]), svec(&["1", "2", "3"]))
+    );
+    let p = plan("put numbers smaller than 4 to the left and bigger or equal ones to the right")
+        .unwrap();
+    assert_eq!(
+        sides(&p),
+        (svec(&["1", "2", "3"]), svec(&["4", "5", "6", "7"]))
+    );
+    let p = plan("put numbers smaller than 4 to the right and bigger or equal ones to the left")
+        .unwrap();
+    assert_eq!(
+        sides(&p),
+        (svec(&["4", "5", "6", "7"]), svec(&["1", "2", "3"]))
+    );
     // "greater than or equal to 4" means 4 too: it goes right.
     let p =
         plan("put the cubes greater than or equal to 4 on the right and the others on the left")

@@ -86,7 +86,8 @@ pub enum EventKind {
         object_id: Option<String>,
         /// Centroid of the approved pick region.
         pick_centroid: Option<crate::mask::PixelPoint>,
-        /// Centroid of the approved place region.
+        /// Centroid of the approved place footprint (all of it, also where the pick region hides
+        /// it in the unified mask).
         place_centroid: Option<crate::mask::PixelPoint>,
     },
     /// One chunk of actions ran.

@@ -203,7 +203,8 @@ impl Run {
             EventKind::TrackingStarted {
                 object_id: object_id.clone(),
                 pick_centroid: mask.centroid(MaskRole::Pick),
-                place_centroid: mask.centroid(MaskRole::Place),
+                // The whole footprint: the mask hides the part that overlaps the pick region.
+                place_centroid: footprint.centroid(),
             },
         );
         self.add_stage("track", t);
