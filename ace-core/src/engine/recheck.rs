@@ -68,8 +68,8 @@ impl Run {
         Ok(true)
     }
 
-    /// Whether a done step's object is still where the step left it (and, for a zone, in
-    /// the zone). `Ok(Err(why))` when not.
+    /// Whether a done step still holds: for a zone target, its object stands in the zone; for
+    /// any other, the object is still where the step left it. `Ok(Err(why))` when not.
     async fn still_holds(
         &mut self,
         goal: &SubGoal,
@@ -99,17 +99,22 @@ impl Run {
             object.last_mask = Some(region.clone());
             self.commit(Record::ObjectUpserted { object }).await?;
         }
+        // A zone step asked for the object to stand in the zone, not to stay put: a later
+        // placement may nudge it within the zone and the task still holds.
+        if let Some(zone) = &placed.zone {
+            return Ok(
+                match self.in_zone(Some(zone), frame, &region).await? == Some(false) {
+                    true => Err(format!("`{}` is not in {zone}", goal.pick.text)),
+                    false => Ok(()),
+                },
+            );
+        }
         let iou = placed.region.iou(&region)?;
         if iou < self.parts.config.place_iou {
             return Ok(Err(format!(
                 "`{}` is not where the step left it (overlap {iou:.2})",
                 goal.pick.text
             )));
-        }
-        if let Some(zone) = &placed.zone
-            && self.in_zone(Some(zone), frame, &region).await? == Some(false)
-        {
-            return Ok(Err(format!("`{}` is not in {zone}", goal.pick.text)));
         }
         Ok(Ok(()))
     }
