@@ -375,3 +375,57 @@ fn sigterm_stops_the_arm_journals_an_interruption_and_the_task_resumes() {
         "{v:#}"
     );
 }
+
+/// The pids of a process's children (every thread's), from /proc.
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in tasks.flatten() {
+            if let Ok(s) = std::fs::read_to_string(t.path().join("children")) {
+                out.extend(s.split_whitespace().filter_map(|p| p.parse::<u32>().ok()));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn sigterm_to_the_bench_reaches_its_trial_processes() {
+    let child = ace()
+        .args([
+            "bench",
+            "--config",
+            "configs/sim-formula.toml",
+            "--task",
+            "formula",
+        ])
+        .args(["--trials", "6", "--jobs", "2", "--seed", "5"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    let trials = loop {
+        let c = children_of(child.id());
+        if c.len() >= 2 {
+            break c;
+        }
+        assert!(t.elapsed().as_secs() < 120, "no trial processes started");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    // Let the trials get under way, then stop the bench.
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    // SAFETY: kill(2) on the pid of the child this test spawned.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{err}");
+    assert!(err.contains("interrupted by SIGTERM"), "{err}");
+    for pid in trials {
+        let alive =
+            std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.contains(") Z "));
+        assert!(!alive, "trial process {pid} outlived the bench");
+    }
+}

@@ -460,3 +460,109 @@ async fn correction_by_click_regrounds_the_pick() {
         "the clicked object was moved"
     );
 }
+
+#[tokio::test(start_paused = true)]
+async fn nothing_to_move_is_a_success_said_plainly_and_no_message_is_an_abort() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone()));
+    let record = arm.record();
+    let nothing = ace_core::Plan {
+        steps: Vec::new(),
+        message: Some("nothing to move: no cube on the table is greater than 9".into()),
+    };
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(nothing),
+        ScriptedApprover::new(None, []),
+        arm,
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let store = engine.store();
+    let s = engine.run(TaskId::new("nothing"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!((s.steps_done, s.steps_planned), (0, 0));
+    assert!(record.lock().unwrap().sent.is_empty(), "nothing moved");
+    let mem = ace_core::Memory::replay_checked(&store.load(&TaskId::new("nothing")).await.unwrap())
+        .unwrap();
+    assert!(
+        mem.dialogue
+            .turns()
+            .iter()
+            .any(|t| t.text.starts_with("nothing to move")),
+        "the planner's reason is in the dialogue"
+    );
+    // An empty plan without a reason is not a success.
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(Vec::new())),
+        ScriptedApprover::new(None, []),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let s = Engine::new(stack)
+        .run(TaskId::new("empty"), "x")
+        .await
+        .unwrap();
+    assert!(
+        matches!(s.status, TaskStatus::Aborted { .. }),
+        "{:?}",
+        s.status
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_step_knocked_out_of_place_by_a_later_one_is_redone_before_success() {
+    let world = FakeWorld::number_cubes();
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![
+            step("s1", "cube_3", "slot 1"),
+            step("s2", "cube_plus", "slot 2"),
+        ])),
+        NudgeAfterSecond {
+            world: world.clone(),
+            seen: std::sync::atomic::AtomicU32::new(0),
+        },
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("knocked"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    let mut started = Vec::new();
+    let mut reopened = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        match e.kind {
+            EventKind::StepStarted { .. } => started.push(e.step_id.unwrap()),
+            EventKind::Rechecked { reopened: r, .. } => reopened.extend(r),
+            _ => {}
+        }
+    }
+    assert_eq!(started, ["s1", "s2", "s1"], "s1 runs again");
+    assert_eq!(reopened.len(), 1);
+    assert_eq!(reopened[0].0, "s1");
+    assert!(world.in_zone("cube_3", "slot 1"));
+    assert!(world.in_zone("cube_plus", "slot 2"));
+}
+
+/// Approves everything; when the second step comes to review, knocks the first step's cube out
+/// of its slot (as a careless arm or a person would).
+struct NudgeAfterSecond {
+    world: FakeWorld,
+    seen: std::sync::atomic::AtomicU32,
+}
+
+#[async_trait::async_trait]
+impl ace_core::Approver for NudgeAfterSecond {
+    fn info(&self) -> ace_core::BackendInfo {
+        ace_core::BackendInfo::new("test-nudge", "nudges cube_3 during s2's review", [])
+    }
+    async fn review(&self, p: &ace_core::Proposal) -> ace_core::Result<Verdict> {
+        if p.step.id == "s2" && self.seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst) == 0 {
+            self.world.nudge("cube_3", 0, 30);
+        }
+        Ok(Verdict::Approve)
+    }
+}
