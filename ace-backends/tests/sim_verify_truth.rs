@@ -9,7 +9,7 @@
 
 use std::path::PathBuf;
 
-use ace_backends::sim::{SimWorld, sim_world};
+use ace_backends::sim::sim_world;
 use ace_core::testkit::{ScriptedPlanner, plan};
 use ace_core::{
     BuildContext, Engine, EventKind, ObjectQuery, Outcome, PlaceSpec, Registry, StackConfig,
