@@ -163,7 +163,9 @@ async fn a_grasp_that_slips_is_retried_and_the_task_succeeds() {
         "faults.slip_after_ticks",
         toml::Value::Integer(30),
     );
-    let r = run(&cfg, "make an equation that equals 7", 1, None).await;
+    // Seed 2: with seed 1's layout the slipped cube lands tilted and out of reach, and the loop
+    // (rightly) aborts with the arm stopped instead of retrying — not what this test is about.
+    let r = run(&cfg, "make an equation that equals 7", 2, None).await;
     let d = decisions(&r);
     assert!(
         d.iter()
@@ -183,6 +185,8 @@ async fn an_object_nudged_after_placing_gets_its_mask_repaired() {
         "faults.nudge_after_release",
         toml::Value::Integer(1),
     );
+    // Seed 2: with seed 1's layout the slipped cube lands tilted and out of reach, and the loop
+    // (rightly) aborts with the arm stopped instead of retrying — not what this test is about.
     let r = run(&cfg, "make an equation that equals 7", 2, None).await;
     let d = decisions(&r);
     assert!(d.contains(&Decision::RepairMask), "{d:?}");

@@ -218,7 +218,9 @@ impl Engine {
     /// Carries out an instruction as task `task`, to the end.
     ///
     /// Returns the summary for every ending the engine chose (success or abort); errors only
-    /// when the run could not be carried out at all (cancelled, the journal unwritable).
+    /// when the run could not be carried out at all: interrupted (`Cancelled`; the journal says
+    /// `interrupted` and [`Engine::resume`] continues it), a task of that name already exists or
+    /// is held by another process (`NotReady`), the journal unwritable.
     pub async fn run(
         &mut self,
         task: TaskId,
