@@ -18,9 +18,6 @@ use crate::memory::{Placement, Record, TaskStatus};
 use crate::traits::{GroundQuery, TargetKind};
 use crate::workflow::SubGoal;
 
-/// How far inside a zone's image region an object's standing point must lie, pixels.
-const ZONE_MARGIN_PX: u32 = 2;
-
 impl Run {
     /// Re-verifies every done step on `frame` and reopens those that no longer hold.
     /// `Ok(false)` when the task ended instead (a step came undone too often; journaled).
@@ -142,12 +139,8 @@ impl Run {
         let Some(zone) = zone else {
             return Ok(Some(false));
         };
-        // Inside by a margin: a pixel is 1–2 mm on the table here, and the standing point is
-        // an estimate; a cube on the zone's edge is called misplaced (and repaired), never in.
-        let inner = zone.mask.eroded(ZONE_MARGIN_PX);
-        let inner = if inner.is_empty() { zone.mask } else { inner };
         Ok(Some(place::standing_point(region, frame).is_some_and(
-            |p| p.x >= 0.0 && p.y >= 0.0 && inner.get(p.x.round() as u32, p.y.round() as u32),
+            |p| p.x >= 0.0 && p.y >= 0.0 && zone.mask.get(p.x.round() as u32, p.y.round() as u32),
         )))
     }
 }
