@@ -375,6 +375,14 @@ impl Run {
         *self.stage_time.entry(stage.to_string()).or_default() += since.elapsed();
     }
 
+    /// Journals a dialogue turn.
+    async fn say(&mut self, speaker: Speaker, text: String) -> Result<()> {
+        self.commit(Record::Said {
+            turn: DialogueTurn { speaker, text },
+        })
+        .await
+    }
+
     /// Journals a record, then applies it: memory never holds what the journal lacks.
     async fn commit(&mut self, record: Record) -> Result<()> {
         self.parts.store.append(&self.task, &record).await?;
@@ -403,13 +411,7 @@ impl Run {
                     origin: self.origin.clone(),
                 })
                 .await?;
-                self.commit(Record::Said {
-                    turn: DialogueTurn {
-                        speaker: Speaker::User,
-                        text: instruction.clone(),
-                    },
-                })
-                .await?;
+                self.say(Speaker::User, instruction.clone()).await?;
                 self.emit(
                     None,
                     EventKind::TaskStarted {
@@ -492,13 +494,7 @@ impl Run {
                 // meets), and a failure when it does not.
                 match plan.message {
                     Some(message) => {
-                        self.commit(Record::Said {
-                            turn: DialogueTurn {
-                                speaker: Speaker::Planner,
-                                text: message.clone(),
-                            },
-                        })
-                        .await?;
+                        self.say(Speaker::Planner, message.clone()).await?;
                         self.emit(
                             None,
                             EventKind::Planned {
@@ -595,13 +591,7 @@ impl Run {
         }
         self.commit(Record::WorkflowSet { workflow, scope }).await?;
         if let Some(message) = &plan.message {
-            self.commit(Record::Said {
-                turn: DialogueTurn {
-                    speaker: Speaker::Planner,
-                    text: message.clone(),
-                },
-            })
-            .await?;
+            self.say(Speaker::Planner, message.clone()).await?;
         }
         let steps = self
             .mem
@@ -789,13 +779,7 @@ impl Run {
             _ => None,
         };
         if let Some(text) = text {
-            self.commit(Record::Said {
-                turn: DialogueTurn {
-                    speaker: Speaker::User,
-                    text,
-                },
-            })
-            .await?;
+            self.say(Speaker::User, text).await?;
         }
         let frame = self.perception.capture().await.ok();
         let req = ReplanRequest {
