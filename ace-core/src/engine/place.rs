@@ -101,44 +101,76 @@ fn lifted_standing_point(region: &BinaryMask, frame: &crate::frame::Frame) -> Op
     frame.intrinsics.project(&(pose.inverse() * foot))
 }
 
-/// Where the footprint's centroid goes so the object stands in a zone: its base point on the
-/// free spot nearest the zone's centroid (inside the zone, the footprint clear of `occupied`
-/// and in the image); the zone's centroid when no spot is free.
+/// How far inside a zone's image region a standing point must lie for verification to call
+/// the object in, pixels. A pixel is 1–2 mm on the table here and the standing point is an
+/// estimate: an object on the zone's edge is called misplaced (and repaired), never in.
+pub const VERIFY_MARGIN_PX: u32 = 1;
+
+/// The image vector from an object's region centroid to its [`standing_point`].
+pub fn standing_offset(region: &BinaryMask, frame: &crate::frame::Frame) -> Option<PixelPoint> {
+    let c = region.centroid()?;
+    let s = standing_point(region, frame)?;
+    Some(PixelPoint::new(s.x - c.x, s.y - c.y))
+}
+
+/// `zone` shrunk by `margin` pixels; the zone itself when nothing would be left.
+pub fn zone_interior(zone: &BinaryMask, margin: u32) -> BinaryMask {
+    let inner = zone.eroded(margin);
+    if inner.is_empty() {
+        zone.clone()
+    } else {
+        inner
+    }
+}
+
+/// Whether a standing point lies in `zone` by at least [`VERIFY_MARGIN_PX`]. The one test
+/// verification and re-observation apply, and the one placement aims to pass with room.
+pub fn stands_in(zone: &BinaryMask, point: PixelPoint) -> bool {
+    point.x >= 0.0
+        && point.y >= 0.0
+        && zone_interior(zone, VERIFY_MARGIN_PX).get(point.x.round() as u32, point.y.round() as u32)
+}
+
+/// Where the footprint's centroid goes so the object stands in a zone. `offset` is the
+/// object's [`standing_offset`]: placement moves the same standing point verification reads,
+/// so what is aimed at is what is checked. The standing point goes on the spot nearest the
+/// zone's centre that lies well inside it (a quarter of its smaller side, and never less
+/// than twice the verification margin) with the footprint clear of `occupied` and in the
+/// image; on the interior's centroid when no spot is free (a crowded zone is better than an
+/// edge verification would reject).
 pub fn free_spot_in_zone(
     zone: &BinaryMask,
     pick: &BinaryMask,
+    offset: PixelPoint,
     occupied: &[BinaryMask],
 ) -> Result<PixelPoint> {
-    let centre = zone
-        .centroid()
-        .ok_or_else(|| Error::perception("the zone's region is empty"))?;
     let zb = zone
         .bbox()
         .ok_or_else(|| Error::perception("the zone's region is empty"))?;
     let pb = pick
         .bbox()
         .ok_or_else(|| Error::perception("the pick object's region is empty"))?;
-    let k = base_offset(pick);
-    let lift = |p: PixelPoint| PixelPoint::new(p.x, p.y - k);
+    let margin = (zb.width().min(zb.height()) / 4).max(2 * VERIFY_MARGIN_PX);
+    let interior = zone_interior(zone, margin);
+    let centre = interior
+        .centroid()
+        .ok_or_else(|| Error::perception("the zone's region is empty"))?;
+    let to_centroid = |p: PixelPoint| PixelPoint::new(p.x - offset.x, p.y - offset.y);
     let pick_area = pick.area().max(1);
-    let step = (pb.width().min(pb.height()) / 3).max(1) as usize;
+    let step = (pb.width().min(pb.height()) / 4).max(1) as usize;
     let mut candidates = Vec::new();
     for y in (zb.y0..zb.y1).step_by(step) {
         for x in (zb.x0..zb.x1).step_by(step) {
-            if zone.get(x, y) {
+            if interior.get(x, y) {
                 candidates.push(PixelPoint::new(x as f32, y as f32));
             }
         }
     }
     candidates.sort_by(|a, b| a.distance(&centre).total_cmp(&b.distance(&centre)));
     for c in candidates.into_iter().take(600) {
-        let footprint = pick.moved_to(lift(c))?;
+        let footprint = pick.moved_to(to_centroid(c))?;
         if footprint.area() < pick_area * 9 / 10 {
             continue; // partly outside the image
-        }
-        // Most of the object must overlap the zone in the image, and none of it another object.
-        if footprint.intersection_area(zone)? * 2 < footprint.area() {
-            continue;
         }
         let mut clear = true;
         for o in occupied {
@@ -148,10 +180,10 @@ pub fn free_spot_in_zone(
             }
         }
         if clear {
-            return Ok(lift(c));
+            return Ok(to_centroid(c));
         }
     }
-    Ok(lift(centre))
+    Ok(to_centroid(centre))
 }
 
 #[cfg(test)]
@@ -178,16 +210,18 @@ mod tests {
     fn zone_spot_avoids_occupied() {
         let zone = rect(0, 0, 40, 20);
         let pick = rect(60, 60, 70, 70);
-        let first = free_spot_in_zone(&zone, &pick, &[]).unwrap();
+        let offset = PixelPoint::new(0.0, base_offset(&pick));
+        let first = free_spot_in_zone(&zone, &pick, offset, &[]).unwrap();
         let taken = pick.moved_to(first).unwrap();
-        let second = free_spot_in_zone(&zone, &pick, std::slice::from_ref(&taken)).unwrap();
+        let second = free_spot_in_zone(&zone, &pick, offset, std::slice::from_ref(&taken)).unwrap();
         let fp = pick.moved_to(second).unwrap();
         assert_eq!(fp.intersection_area(&taken).unwrap(), 0);
-        assert!(fp.intersection_area(&zone).unwrap() * 2 >= fp.area());
-        // The base point (below the centroid) is what lands on the zone.
-        assert!(
-            (first.y + base_offset(&pick) - zone.centroid().unwrap().y).abs() < 4.0,
-            "{first:?}"
-        );
+        // The standing point (below the centroid) is what lands on the zone, well inside it.
+        let c = zone.centroid().unwrap();
+        assert!((first.y + offset.y - c.y).abs() < 4.0, "{first:?}");
+        for p in [first, second] {
+            let s = PixelPoint::new(p.x + offset.x, p.y + offset.y);
+            assert!(stands_in(&zone_interior(&zone, 4), s), "{s:?}");
+        }
     }
 }

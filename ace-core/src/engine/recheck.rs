@@ -139,8 +139,8 @@ impl Run {
         let Some(zone) = zone else {
             return Ok(Some(false));
         };
-        Ok(Some(place::standing_point(region, frame).is_some_and(
-            |p| p.x >= 0.0 && p.y >= 0.0 && zone.mask.get(p.x.round() as u32, p.y.round() as u32),
-        )))
+        Ok(Some(
+            place::standing_point(region, frame).is_some_and(|p| place::stands_in(&zone.mask, p)),
+        ))
     }
 }

@@ -324,7 +324,9 @@ impl Run {
                     .filter_map(|o| o.last_mask.clone())
                     .filter(|m| m.size() == pick.size())
                     .collect();
-                place::free_spot_in_zone(&zone.mask, pick, &occupied)
+                let offset = place::standing_offset(pick, frame)
+                    .unwrap_or_else(|| PixelPoint::new(0.0, place::base_offset(pick)));
+                place::free_spot_in_zone(&zone.mask, pick, offset, &occupied)
             }
             PlaceSpec::Relative {
                 anchor,
