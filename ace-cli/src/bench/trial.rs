@@ -111,6 +111,29 @@ fn symbol_of(truth: &SimTruth, id: &str) -> Option<String> {
     truth.object(id).map(|o| o.symbol.clone())
 }
 
+/// Where an object whose image centroid is `centroid` stands, as a pixel, if it stands at the
+/// zone `z`: the centroid shifted by the image of the drop from its centre (`half` above the
+/// table) to the table under it, from the true camera model. The judge of a footprint: an
+/// object placed on it stands there.
+fn standing_pixel(
+    frame: &ace_core::Frame,
+    z: &ace_backends::sim::TruthZone,
+    centroid: ace_core::PixelPoint,
+    half: f64,
+) -> Option<ace_core::PixelPoint> {
+    let pose = frame.extrinsics?.inverse();
+    let at = |h: f64| {
+        frame
+            .intrinsics
+            .project(&(pose * nalgebra::Point3::new(z.centre[0], z.centre[1], z.centre[2] + h)))
+    };
+    let (centre, base) = (at(half)?, at(0.0)?);
+    Some(ace_core::PixelPoint::new(
+        centroid.x + base.x - centre.x,
+        centroid.y + base.y - centre.y,
+    ))
+}
+
 fn in_zone(truth: &SimTruth, id: &str, zone: &str) -> bool {
     match (
         truth.object(id),
@@ -163,7 +186,8 @@ pub async fn run_trial(
     // A second view of the same fixed camera, for the geometry of the grounding check.
     let mut camera = registry.build_camera(cfg.slot(Slot::Camera), &ctx)?;
     let frame = camera.capture().await?;
-    let layout = positions(&world.truth().await?);
+    let start = world.truth().await?;
+    let layout = positions(&start);
     let mut engine = Engine::new(stack);
     *handle.lock().unwrap_or_else(|p| p.into_inner()) = Some(engine.handle());
     let mut rx = engine.subscribe();
@@ -202,8 +226,20 @@ pub async fn run_trial(
                         .zones
                         .iter()
                         .find(|z| canonical_zone(&z.name) == canonical_zone(name))
-                        .and_then(|z| zone_region(world.as_ref(), &frame, z))
-                        .is_some_and(|m| m.get(c.x.round() as u32, c.y.round() as u32)),
+                        .and_then(|z| {
+                            let half = object_id
+                                .as_deref()
+                                .and_then(|id| start.object(id))
+                                .map_or(0.0, |o| o.position[2] - z.centre[2]);
+                            let stands = standing_pixel(&frame, z, *c, half)?;
+                            let region = zone_region(world.as_ref(), &frame, z)?;
+                            Some(
+                                stands.x >= 0.0
+                                    && stands.y >= 0.0
+                                    && region.get(stands.x.round() as u32, stands.y.round() as u32),
+                            )
+                        })
+                        .unwrap_or(false),
                     _ => true,
                 };
                 attempts.push(AttemptRecord {
