@@ -20,4 +20,9 @@ pub fn register(registry: &mut Registry) {
     registry.policy("mask-ik", |cfg: MaskIkConfig, _| {
         Ok(Box::new(MaskIkPolicy::new(cfg)))
     });
+    registry.check_kind(
+        ace_core::Slot::Policy,
+        "mask-ik",
+        |cfg: &MaskIkConfig, stack| cfg.check(&stack.source),
+    );
 }

@@ -24,6 +24,10 @@ pub struct MotionConfig {
     /// How far towards the moving jaw the object is centred when grasping, metres (the fixed
     /// jaw has no clearance of its own).
     pub grasp_offset: f64,
+    /// How far the gripper opens to let go, 0 (closed) to 1 (fully open). Wide enough to free
+    /// the object, no wider: the moving jaw swings out as it opens, and a full swing knocks
+    /// objects standing next to the place.
+    pub release_open: f64,
 }
 
 impl Default for MotionConfig {
@@ -35,6 +39,7 @@ impl Default for MotionConfig {
             phase_s: [1.5, 1.0, 1.0, 1.0, 1.5, 1.0, 0.4, 0.8, 1.0],
             rest_pose: [1.9, -1.0, 1.2, 1.0, 0.0],
             grasp_offset: 0.006,
+            release_open: 0.5,
         }
     }
 }
@@ -210,7 +215,7 @@ pub fn plan(
     b.cartesian(above_place, release, t_lower, &|p| carry_t(p, 0.3));
     starts[6] = b.out.len();
     let q = b.q;
-    b.joint_move(q, t_open, 1.0);
+    b.joint_move(q, t_open, cfg.release_open);
     starts[7] = b.out.len();
     b.cartesian(
         release,

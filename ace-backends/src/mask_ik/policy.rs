@@ -38,6 +38,54 @@ impl Default for MaskIkConfig {
     }
 }
 
+impl MaskIkConfig {
+    /// Ranges serde cannot check, each error naming the file and the key.
+    pub fn check(&self, source: &str) -> Result<()> {
+        let bad = |key: &str, want: &str, got: String| {
+            Err(Error::config(format!(
+                "{source}: [policy] {key} must be {want} (found {got})"
+            )))
+        };
+        if self.chunk_len == 0 {
+            return bad("chunk_len", "at least 1", "0".into());
+        }
+        for (key, v) in [
+            ("replan_distance", self.replan_distance),
+            ("max_ik_error", self.max_ik_error),
+            ("motion.approach_height", self.motion.approach_height),
+            ("motion.lift_height", self.motion.lift_height),
+            ("motion.release_clearance", self.motion.release_clearance),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(key, "a finite number ≥ 0 (metres)", v.to_string());
+            }
+        }
+        if !self.table_z.is_finite() {
+            return bad("table_z", "finite (metres)", self.table_z.to_string());
+        }
+        if !(self.motion.release_open > 0.0 && self.motion.release_open <= 1.0) {
+            return bad(
+                "motion.release_open",
+                "in (0, 1] (0 closed, 1 fully open)",
+                self.motion.release_open.to_string(),
+            );
+        }
+        if let Some(s) = self
+            .motion
+            .phase_s
+            .iter()
+            .find(|s| !(s.is_finite() && **s > 0.0))
+        {
+            return bad(
+                "motion.phase_s",
+                "nine durations > 0 (seconds)",
+                s.to_string(),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// The mask-conditioned geometric policy.
 #[derive(Debug)]
 pub struct MaskIkPolicy {
