@@ -43,6 +43,8 @@
 
 mod config;
 mod formula;
+#[cfg(test)]
+mod paraphrase_tests;
 mod parse;
 mod planner;
 mod retrieval;

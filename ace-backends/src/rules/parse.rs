@@ -237,11 +237,17 @@ fn numbers(raw: Vec<Tok>) -> Vec<Tok> {
                 if let Some(u) = unit_value(w) {
                     let noun_follows = next_word
                         .is_some_and(|n| matches!(n, "cube" | "cubes" | "block" | "blocks"));
+                    // "one number from another": a count, not the value 1.
+                    let indefinite = w == "one"
+                        && next_word.is_some_and(|n| {
+                            matches!(n, "number" | "digit" | "operand" | "term" | "value")
+                        });
                     let pronoun = w == "one"
-                        && !noun_follows
-                        && prev_word
-                            .as_deref()
-                            .is_some_and(|p| ONE_PRONOUN_AFTER.contains(&p));
+                        && (indefinite
+                            || !noun_follows
+                                && prev_word
+                                    .as_deref()
+                                    .is_some_and(|p| ONE_PRONOUN_AFTER.contains(&p)));
                     if !pronoun {
                         out.push(Tok::Num(u));
                         i += 1;
@@ -330,8 +336,10 @@ const FORMULA_NOUNS: [&str; 14] = [
     "quotient",
 ];
 
-const MAKE_VERBS: [&str; 16] = [
+const MAKE_VERBS: [&str; 18] = [
     "make",
+    "express",
+    "represent",
     "build",
     "form",
     "assemble",
@@ -376,9 +384,15 @@ const TARGET_CUES: [&str; 22] = [
 ];
 
 /// Words that introduce a cube the user wants used.
-const USE_CUES: [&str; 10] = [
+const USE_CUES: [&str; 16] = [
     "use",
+    "uses",
     "using",
+    "contains",
+    "includes",
+    "involving",
+    "involves",
+    "featuring",
     "with",
     "include",
     "including",
@@ -397,6 +411,27 @@ fn has_word(toks: &[Tok], words: &[&str]) -> bool {
 /// Whether the instruction mentions a side of the table.
 pub(crate) fn mentions_side(toks: &[Tok]) -> bool {
     has_word(toks, &["left", "right", "lefthand", "righthand"])
+}
+
+/// Numbers that count things rather than name a cube ("out of two numbers", "with 3
+/// cubes", "two cubes to the left"): `(token index, count)`.
+pub(crate) fn counts(toks: &[Tok]) -> Vec<(usize, i64)> {
+    const PLURAL: [&str; 7] = [
+        "numbers", "cubes", "digits", "operands", "terms", "values", "blocks",
+    ];
+    const BEFORE: [&str; 21] = [
+        "of", "with", "using", "use", "uses", "from", "only", "just", "exactly", "out", "pick",
+        "take", "choose", "move", "put", "place", "any", "select", "grab", "arrange", "into",
+    ];
+    toks.iter()
+        .enumerate()
+        .filter_map(|(i, t)| {
+            let n = t.num()?;
+            let noun = toks.get(i + 1)?.word().is_some_and(|w| PLURAL.contains(&w));
+            let counted = i == 0 || toks[i - 1].word().is_some_and(|w| BEFORE.contains(&w));
+            (noun && counted).then_some((i, n))
+        })
+        .collect()
 }
 
 /// The numbers an instruction says to use ("use the 5", "with the 3 and 4", "the 7 cube"):
@@ -500,6 +535,14 @@ pub(crate) fn family(instruction: &str) -> Result<Family> {
     }
     let family = family_of(instruction, &toks)?;
     if let Family::Retrieval(rules) = &family {
+        if let Some((_, n)) = counts(&toks).first() {
+            return Err(unsupported(
+                instruction,
+                &format!(
+                    "it asks for {n} cubes but not which; say which (e.g. \"the cubes smaller than 4\")"
+                ),
+            ));
+        }
         let toks = super::retrieval::normalise(&toks);
         if let Some(words) = super::retrieval::dangling_comparison(&toks) {
             return Err(unsupported(
@@ -600,7 +643,7 @@ fn looks_like_formula(toks: &[Tok]) -> bool {
         w[0].num().is_some() && infix_op(&w[1]).is_some() && w[2].num().is_some()
             || w[0].num().is_some() && infix_op(&w[1]).is_some() && w[2].is_word("by")
     });
-    let make = has_word(toks, &MAKE_VERBS);
+    let make = has_word(toks, &MAKE_VERBS) || toks.iter().any(|t| op_of(t).is_some());
     let cue = has_word(
         toks,
         &[
@@ -667,6 +710,18 @@ fn formula_spec(instruction: &str, toks: &[Tok]) -> Result<FormulaSpec> {
             .windows(2)
             .any(|w| w[0].is_word("including") && w[1].is_word("result"));
     spec.full = full_words;
+    for (i, n) in counts(toks) {
+        if n != 2 {
+            return Err(unsupported(
+                instruction,
+                &format!(
+                    "it asks for {n} numbers; the equations here are two numbers and an \
+                     operator (e.g. \"3 + 4\")"
+                ),
+            ));
+        }
+        consumed[i] = true;
+    }
     for i in 0..toks.len() {
         if let Some((a, op, b, end)) = infix_at(toks, i) {
             spec.explicit = Some((a, op, b));
@@ -705,6 +760,16 @@ fn formula_spec(instruction: &str, toks: &[Tok]) -> Result<FormulaSpec> {
             op_of(t)
         })
         .collect();
+    // "take one number from another": subtraction, said without an operator word.
+    let take_from = toks
+        .iter()
+        .enumerate()
+        .any(|(i, t)| t.is_word("take") && toks[i + 1..].iter().take(6).any(|t| t.is_word("from")));
+    let ops = if ops.is_empty() && take_from {
+        vec![Op::Sub]
+    } else {
+        ops
+    };
     let mut distinct = ops.clone();
     distinct.sort();
     distinct.dedup();

@@ -149,6 +149,27 @@ fn cmp_word(toks: &[Tok], i: usize) -> Option<(Cmp, usize)> {
             "equal" | "equals" | "exactly" | "equalling" | "equaling" => (Cmp::Eq, 1),
             "other" if next_is("than") => (Cmp::Ne, 2),
             "except" | "excluding" => (Cmp::Ne, 1),
+            // "all cubes but the 7", "everything but 4": an exception, not a new clause.
+            "but"
+                if i > 0
+                    && toks[i - 1].word().is_some_and(|p| {
+                        matches!(
+                            p,
+                            "all"
+                                | "every"
+                                | "everything"
+                                | "anything"
+                                | "cubes"
+                                | "blocks"
+                                | "numbers"
+                                | "ones"
+                                | "cube"
+                                | "block"
+                        )
+                    }) =>
+            {
+                (Cmp::Ne, 1)
+            }
             "apart" if next_is("from") => (Cmp::Ne, 2),
             _ => return None,
         },
@@ -191,9 +212,7 @@ pub(crate) fn dangling_comparison(toks: &[Tok]) -> Option<String> {
             continue;
         };
         let after = toks[i + len..].iter().take(5).any(|t| t.num().is_some());
-        let before = toks[i.saturating_sub(3)..i]
-            .iter()
-            .any(|t| t.num().is_some());
+        let before = bound_before(toks, i);
         // "except the 3", "other than 4": only a number after counts; bounds ("4 or more")
         // may have theirs before.
         let ok = after || (before && !matches!(cmp, Cmp::Ne));
@@ -207,6 +226,14 @@ pub(crate) fn dangling_comparison(toks: &[Tok]) -> Option<String> {
         i += len;
     }
     None
+}
+
+/// Whether the comparison word at `i` closes a bound on the number before it: "4 or more",
+/// "4 and above", "3 or less" — the number, then `or`/`and`, then the word.
+fn bound_before(toks: &[Tok], i: usize) -> bool {
+    i >= 2
+        && toks[i - 2].num().is_some()
+        && (toks[i - 1].is_word("or") || toks[i - 1].is_word("and"))
 }
 
 /// `lower` → "or less"; `upper` → "or more".
@@ -420,8 +447,25 @@ pub(crate) fn normalise(toks: &[Tok]) -> Vec<Tok> {
         }
         out.push(t.clone());
     }
-    let mut i = 0;
+    // "split the cubes at 4: smaller ones left": the threshold the comparisons that follow
+    // take; "at 4" itself names no cube.
     let mut last_number: Option<i64> = None;
+    let split_verb = |t: &Tok| {
+        ["split", "divide", "separate", "partition", "cut", "sort"]
+            .iter()
+            .any(|w| t.is_word(w))
+    };
+    if let Some(k) = out.iter().position(|t| t.is_word("at")).filter(|&k| {
+        out[..k].iter().any(split_verb)
+            && out.get(k + 1).and_then(Tok::num).is_some()
+            && !out
+                .get(k + 2)
+                .is_some_and(|t| t.is_word("or") || t.is_word("and"))
+    }) {
+        last_number = out[k + 1].num();
+        out.drain(k..k + 2);
+    }
+    let mut i = 0;
     while i < out.len() {
         if let Some(n) = out[i].num() {
             last_number = Some(n);
@@ -434,9 +478,7 @@ pub(crate) fn normalise(toks: &[Tok]) -> Vec<Tok> {
         };
         let bound = !matches!(cmp, Cmp::Eq | Cmp::Ne);
         let after = out[i + len..].iter().take(5).any(|t| t.num().is_some());
-        let before = out[i.saturating_sub(3)..i]
-            .iter()
-            .any(|t| t.num().is_some());
+        let before = bound_before(&out, i);
         if let (true, false, false, Some(n)) = (bound, after, before, last_number) {
             let mut j = i + len;
             while out.get(j).is_some_and(|t| {

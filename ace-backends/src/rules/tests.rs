@@ -23,7 +23,7 @@ fn cube(id: &str, value: &str, kind: &str) -> ObjectRecord {
 }
 
 /// The testkit's number-cubes table: digits 1–7, `+`, `-`, `=`.
-fn table() -> Vec<ObjectRecord> {
+pub(super) fn table() -> Vec<ObjectRecord> {
     let mut v: Vec<ObjectRecord> = (1..=7)
         .map(|n| cube(&format!("cube_{n}"), &n.to_string(), "digit"))
         .collect();
@@ -71,7 +71,7 @@ fn plan_on(instruction: &str, objects: Vec<ObjectRecord>) -> ace_core::Result<Pl
     block_on(planner().plan(&request(instruction, objects, zones())))
 }
 
-fn plan(instruction: &str) -> ace_core::Result<Plan> {
+pub(super) fn plan(instruction: &str) -> ace_core::Result<Plan> {
     plan_on(instruction, table())
 }
 
@@ -96,7 +96,7 @@ fn zone_of(g: &SubGoal) -> &str {
 }
 
 /// What the slots read after the steps: `"1 + 6"`.
-fn reads(objects: &[ObjectRecord], steps: &[SubGoal]) -> String {
+pub(super) fn reads(objects: &[ObjectRecord], steps: &[SubGoal]) -> String {
     let mut by_slot: BTreeMap<String, String> = BTreeMap::new();
     for g in steps {
         by_slot.insert(zone_of(g).to_string(), value_of(objects, g));
@@ -318,7 +318,7 @@ fn outside_the_families_is_unsupported() {
 // Constraint retrieval
 
 /// (values to the left, values to the right).
-fn sides(p: &Plan) -> (Vec<String>, Vec<String>) {
+pub(super) fn sides(p: &Plan) -> (Vec<String>, Vec<String>) {
     let mut l = Vec::new();
     let mut r = Vec::new();
     for s in &p.steps {
@@ -661,7 +661,7 @@ fn inexact_instructions_are_refused_not_guessed() {
     );
 }
 
-fn svec(v: &[&str]) -> Vec<String> {
+pub(super) fn svec(v: &[&str]) -> Vec<String> {
     v.iter().map(|s| s.to_string()).collect()
 }
 
