@@ -365,9 +365,16 @@ fn counts_are_not_values() {
         assert_eq!(e.kind(), ace_core::ErrorKind::Unsupported, "{p}: {e}");
         assert!(e.message().contains("asks for"), "{p}: {e}");
     }
-    // Two numbers is what every equation here has.
-    let p = plan("make 7 using exactly two numbers").unwrap();
-    assert_eq!(reads(&table(), &p.steps), "1 + 6");
+    // Two numbers, three cubes: what every equation here has.
+    for p in [
+        "make 7 using exactly two numbers",
+        "arrange three cubes so they equal 7",
+    ] {
+        let p = plan(p).unwrap_or_else(|e| panic!("{p}: {e}"));
+        assert_eq!(reads(&table(), &p.steps), "1 + 6");
+    }
+    let p = plan("build a full equation for 7 out of five cubes").unwrap();
+    assert_eq!(reads(&table(), &p.steps), "1 + 6 = 7");
     // "split … at N" is the threshold, and names no cube.
     let p = plan("split the cubes at 5: bigger ones right, the rest left").unwrap();
     let want = (svec(&["1", "2", "3", "4", "5"]), svec(&["6", "7"]));

@@ -711,12 +711,23 @@ fn formula_spec(instruction: &str, toks: &[Tok]) -> Result<FormulaSpec> {
             .any(|w| w[0].is_word("including") && w[1].is_word("result"));
     spec.full = full_words;
     for (i, n) in counts(toks) {
-        if n != 2 {
+        // An equation here is two numbers and an operator: three cubes ("3 + 4"), or five
+        // with the equals sign and the result ("3 + 4 = 7", three numbers).
+        let cubes = toks[i + 1].is_word("cubes") || toks[i + 1].is_word("blocks");
+        let fits = match (cubes, spec.full) {
+            (true, false) => n == 3,
+            (true, true) => n == 5,
+            (false, false) => n == 2,
+            (false, true) => n == 3,
+        };
+        if !fits {
+            let noun = toks[i + 1].word().unwrap_or("numbers");
             return Err(unsupported(
                 instruction,
                 &format!(
-                    "it asks for {n} numbers; the equations here are two numbers and an \
-                     operator (e.g. \"3 + 4\")"
+                    "it asks for {n} {noun}; the equations here are two numbers and an \
+                     operator (three cubes, e.g. \"3 + 4\"), or five cubes with the equals \
+                     sign and the result"
                 ),
             ));
         }
