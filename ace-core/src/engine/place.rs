@@ -131,13 +131,16 @@ pub fn stands_in(zone: &BinaryMask, point: PixelPoint) -> bool {
         && zone_interior(zone, VERIFY_MARGIN_PX).get(point.x.round() as u32, point.y.round() as u32)
 }
 
+/// How far inside a zone placement aims a standing point, pixels (at most a quarter of the
+/// zone's smaller side): the verification margin plus room for the arm's placing error.
+pub const PLACE_MARGIN_PX: u32 = 3;
+
 /// Where the footprint's centroid goes so the object stands in a zone. `offset` is the
 /// object's [`standing_offset`]: placement moves the same standing point verification reads,
 /// so what is aimed at is what is checked. The standing point goes on the spot nearest the
-/// zone's centre that lies well inside it (a quarter of its smaller side, and never less
-/// than twice the verification margin) with the footprint clear of `occupied` and in the
-/// image; on the interior's centroid when no spot is free (a crowded zone is better than an
-/// edge verification would reject).
+/// zone's centre that lies [`PLACE_MARGIN_PX`] inside it with the footprint clear of
+/// `occupied` and in the image; when no spot is clear, on the one whose footprint overlaps
+/// the others least.
 pub fn free_spot_in_zone(
     zone: &BinaryMask,
     pick: &BinaryMask,
@@ -150,7 +153,9 @@ pub fn free_spot_in_zone(
     let pb = pick
         .bbox()
         .ok_or_else(|| Error::perception("the pick object's region is empty"))?;
-    let margin = (zb.width().min(zb.height()) / 4).max(2 * VERIFY_MARGIN_PX);
+    let margin = PLACE_MARGIN_PX
+        .min(zb.width().min(zb.height()) / 4)
+        .max(VERIFY_MARGIN_PX);
     let interior = zone_interior(zone, margin);
     let centre = interior
         .centroid()
@@ -167,23 +172,24 @@ pub fn free_spot_in_zone(
         }
     }
     candidates.sort_by(|a, b| a.distance(&centre).total_cmp(&b.distance(&centre)));
+    let mut least: Option<(u64, PixelPoint)> = None;
     for c in candidates.into_iter().take(600) {
         let footprint = pick.moved_to(to_centroid(c))?;
         if footprint.area() < pick_area * 9 / 10 {
             continue; // partly outside the image
         }
-        let mut clear = true;
+        let mut overlap = 0;
         for o in occupied {
-            if footprint.intersection_area(o)? > 0 {
-                clear = false;
-                break;
-            }
+            overlap += footprint.intersection_area(o)? as u64;
         }
-        if clear {
+        if overlap == 0 {
             return Ok(to_centroid(c));
         }
+        if least.is_none_or(|(o, _)| overlap < o) {
+            least = Some((overlap, c));
+        }
     }
-    Ok(to_centroid(centre))
+    Ok(to_centroid(least.map_or(centre, |(_, c)| c)))
 }
 
 #[cfg(test)]
@@ -221,7 +227,7 @@ mod tests {
         assert!((first.y + offset.y - c.y).abs() < 4.0, "{first:?}");
         for p in [first, second] {
             let s = PixelPoint::new(p.x + offset.x, p.y + offset.y);
-            assert!(stands_in(&zone_interior(&zone, 4), s), "{s:?}");
+            assert!(stands_in(&zone_interior(&zone, PLACE_MARGIN_PX - 1), s), "{s:?}");
         }
     }
 }
