@@ -49,7 +49,9 @@ impl ErrorKind {
         }
     }
 
-    /// Whether errors of this kind may ever be retried.
+    /// Whether errors of this kind may ever be retried. Faults of the robot, safety limits,
+    /// cancellations, bad configs and bugs (a broken contract, such as masks of different
+    /// sizes) never are: doing the same again cannot help, and may hurt.
     pub fn retryable(self) -> bool {
         !matches!(
             self,
@@ -57,8 +59,33 @@ impl ErrorKind {
                 | ErrorKind::SafetyLimit
                 | ErrorKind::Cancelled
                 | ErrorKind::ConfigInvalid
+                | ErrorKind::Unexpected
         )
     }
+
+    /// What may be done about an error of this kind and status: the one rule the engine's
+    /// decision table and [`Error::is_retryable`] both read.
+    pub fn recovery(self, status: ErrorStatus) -> Recovery {
+        match (self.retryable(), status, self) {
+            (false, _, _) => Recovery::Abort,
+            (true, ErrorStatus::Temporary, _) => Recovery::Retry,
+            // The world is not as the plan thought (nothing there to ground): plan again.
+            (true, ErrorStatus::Permanent, ErrorKind::Perception) => Recovery::Replan,
+            (true, ErrorStatus::Permanent, _) => Recovery::Abort,
+        }
+    }
+}
+
+/// What may be done about a failed operation, from its error alone (budgets aside).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Recovery {
+    /// Do the same again: the cause may pass (a timeout, a lost frame).
+    Retry,
+    /// Doing the same again cannot help, but another plan may (a perception failure).
+    Replan,
+    /// Stop: a fault, a limit, a cancellation, a bad config or a bug.
+    Abort,
 }
 
 impl fmt::Display for ErrorKind {
@@ -179,7 +206,7 @@ impl Error {
 
     /// Whether the engine may retry: the status is temporary and the kind allows it.
     pub fn is_retryable(&self) -> bool {
-        self.status == ErrorStatus::Temporary && self.kind.retryable()
+        self.kind.recovery(self.status) == Recovery::Retry
     }
 }
 

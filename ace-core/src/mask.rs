@@ -112,7 +112,9 @@ fn check_len(width: u32, height: u32, len: usize, what: &str) -> Result<()> {
 
 fn check_same_size(a: (u32, u32), b: (u32, u32), what: &str) -> Result<()> {
     if a != b {
-        return Err(Error::perception(format!(
+        // A broken contract between backends (every mask has the frame's size), not a
+        // perception failure to retry or replan around.
+        return Err(Error::unexpected(format!(
             "{what}: mask sizes differ: {}×{} vs {}×{}",
             a.0, a.1, b.0, b.1
         )));

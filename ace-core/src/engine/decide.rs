@@ -1,14 +1,16 @@
 //! The decision table: outcome + budgets → what to do next. Pure, so it is tested exhaustively.
 
 use crate::config::EngineConfig;
-use crate::error::{ErrorKind, ErrorStatus};
+use crate::error::{ErrorKind, Recovery};
 use crate::memory::Attempts;
 use crate::outcome::{Decision, Outcome, ReplanScope};
 
 /// Decides after a verified outcome, given the step's budgets and the task's revisions so far.
 ///
-/// Hardware faults, safety-limit hits and cancellations always abort; a revision past
-/// `max_replans` aborts too.
+/// A fault follows [`ErrorKind::recovery`]: temporary errors are retried within
+/// `max_retries`, permanent perception errors (and temporary ones past their retries) are
+/// replanned, everything else (hardware faults, safety limits, cancellations, bugs) aborts. A
+/// revision past `max_replans` aborts too.
 pub fn decide(outcome: &Outcome, used: &Attempts, replans: u32, cfg: &EngineConfig) -> Decision {
     let replan = |scope| {
         if replans >= cfg.max_replans {
@@ -48,26 +50,20 @@ pub fn decide(outcome: &Outcome, used: &Attempts, replans: u32, cfg: &EngineConf
                 replan(ReplanScope::Local)
             }
         }
-        Outcome::Fault { error } => match error.kind {
-            ErrorKind::HardwareFault | ErrorKind::SafetyLimit | ErrorKind::Cancelled => {
-                Decision::Abort {
-                    reason: error.message.clone(),
-                }
-            }
-            ErrorKind::Perception => {
-                if used.retries < cfg.max_retries {
-                    Decision::Retry
-                } else {
+        Outcome::Fault { error } => {
+            let abort = || Decision::Abort {
+                reason: error.message.clone(),
+            };
+            match error.kind.recovery(error.status) {
+                Recovery::Retry if used.retries < cfg.max_retries => Decision::Retry,
+                // Retries spent on a perception fault: another plan may ground it.
+                Recovery::Retry if error.kind == ErrorKind::Perception => {
                     replan(ReplanScope::Global)
                 }
+                Recovery::Replan => replan(ReplanScope::Global),
+                _ => abort(),
             }
-            _ if error.status == ErrorStatus::Temporary && used.retries < cfg.max_retries => {
-                Decision::Retry
-            }
-            _ => Decision::Abort {
-                reason: error.message.clone(),
-            },
-        },
+        }
     }
 }
 
@@ -137,9 +133,18 @@ mod tests {
         let timeout = fault(Error::new(ErrorKind::Timeout, "slow").temporary());
         assert_eq!(d(&timeout, &fresh, 0), Decision::Retry);
         assert!(matches!(d(&timeout, &spent, 0), Decision::Abort { .. }));
+        let global = Decision::Replan {
+            scope: ReplanScope::Global,
+        };
         let perception = fault(Error::perception("zone not found"));
-        assert_eq!(d(&perception, &fresh, 0), Decision::Retry);
-        let bug = fault(Error::unexpected("bug"));
+        assert_eq!(d(&perception, &fresh, 0), global);
+        let flicker = fault(Error::perception("not in this frame").temporary());
+        assert_eq!(d(&flicker, &fresh, 0), Decision::Retry);
+        assert_eq!(d(&flicker, &spent, 0), global);
+        let backend = fault(Error::backend("model failed"));
+        assert!(matches!(d(&backend, &fresh, 0), Decision::Abort { .. }));
+        // A bug is never retried, even marked temporary.
+        let bug = fault(Error::unexpected("bug").temporary());
         assert!(matches!(d(&bug, &fresh, 0), Decision::Abort { .. }));
     }
 }
