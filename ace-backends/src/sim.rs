@@ -64,15 +64,9 @@ impl SimTruth {
     }
 }
 
-/// `"Slot 1"`, `"slot_1"` and `"slot-1"` are the same zone.
+/// `"Slot 1"`, `"slot_1"` and `"slot-1"` are the same zone: [`ace_core::zone::zone_key`].
 pub fn normalise_zone(name: &str) -> String {
-    name.trim()
-        .to_lowercase()
-        .chars()
-        .map(|c| if c == ' ' || c == '-' { '_' } else { c })
-        .collect::<String>()
-        .trim_start_matches("the_")
-        .to_string()
+    ace_core::zone::zone_key(name)
 }
 
 /// A simulated world that oracles can query.

@@ -155,19 +155,16 @@ pub fn load(cfg: &StackConfig, registry: &mut Registry) -> anyhow::Result<Vec<Lo
         loaded.push(p);
     }
     // Check the clash against the host's kinds before moving anything.
-    for slot in Slot::ALL {
-        let mine = registry.kinds(slot);
-        if let Some(k) = scratch.kinds(slot).iter().find(|k| mine.contains(k)) {
-            let who = loaded
-                .iter()
-                .find(|p| p.kinds.iter().any(|(s, ks)| *s == slot && ks.contains(k)))
-                .map(|p| p.path.display().to_string())
-                .unwrap_or_default();
-            anyhow::bail!(
-                "{}: plugin {who} refused: [{slot}] kind \"{k}\" is already registered; a plugin may add kinds, not replace them",
-                cfg.source
-            );
-        }
+    if let Some((slot, k)) = registry.clash(&scratch) {
+        let who = loaded
+            .iter()
+            .find(|p| p.kinds.iter().any(|(s, ks)| *s == slot && ks.contains(&k)))
+            .map(|p| p.path.display().to_string())
+            .unwrap_or_default();
+        anyhow::bail!(
+            "{}: plugin {who} refused: [{slot}] kind \"{k}\" is already registered; a plugin may add kinds, not replace them",
+            cfg.source
+        );
     }
     registry.merge(scratch)?;
     for p in &loaded {

@@ -22,19 +22,23 @@ pub mod memory;
 pub mod outcome;
 pub mod plugin;
 pub mod registry;
+pub mod spawn;
 pub mod traits;
 pub mod workflow;
+pub mod zone;
 
 #[cfg(feature = "testkit")]
 pub mod testkit;
 
 pub use config::{EngineConfig, Secret, Slot, SlotConfig, StackConfig, SyncMode};
 pub use engine::{Engine, EngineHandle, Event, EventKind, RunSummary};
-pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Result};
+pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Recovery, Result};
 pub use frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
 pub use joints::{ActionChunk, JointCommand, JointLimits, JointState};
 pub use mask::{BBox, BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
-pub use memory::{Memory, ObjectRecord, Placement, Record, RunOrigin, TaskId, TaskStatus};
+pub use memory::{
+    Memory, ObjectKind, ObjectRecord, Placement, Record, RunOrigin, TaskId, TaskStatus,
+};
 pub use outcome::{Decision, Outcome, ReplanScope, StepReport};
 pub use registry::{BuildContext, Registry, Stack};
 pub use traits::{

@@ -89,7 +89,7 @@ pub const TARGET: &str = env!("ACE_TARGET");
 
 /// ace-core's enabled cargo features and the panic strategy, space-separated and sorted, e.g.
 /// `"panic=unwind"` or `"panic=unwind testkit"`.
-pub const FEATURES: &str = features();
+pub const FEATURES: &str = FEATURES_C.split_at(FEATURES_C.len() - 1).0;
 
 /// Features in [`FEATURES`] that add items but change no type registration passes; the host
 /// ignores them when it compares (a host built for tests has `testkit`, a plugin need not).
@@ -99,20 +99,6 @@ pub const ABI_NEUTRAL_FEATURES: &[&str] = &["testkit"];
 /// those of ace-core's dependencies that appear in them, such as `toml::Table`), so a host and
 /// plugin that resolved different dependency versions or features are refused.
 pub const LAYOUT: u64 = layout();
-
-const fn features() -> &'static str {
-    if cfg!(panic = "unwind") {
-        if cfg!(feature = "testkit") {
-            "panic=unwind testkit"
-        } else {
-            "panic=unwind"
-        }
-    } else if cfg!(feature = "testkit") {
-        "panic=abort testkit"
-    } else {
-        "panic=abort"
-    }
-}
 
 const fn layout() -> u64 {
     use std::mem::{align_of, size_of};
@@ -171,7 +157,8 @@ macro_rules! __plugin_cstr {
     };
 }
 
-// NUL-terminated copies of the build facts, for the metadata static.
+// NUL-terminated copies of the build facts, for the metadata static ([`FEATURES`] is this
+// one without its NUL, so the two cannot disagree).
 const VERSION_C: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
 const RUSTC_C: &str = concat!(env!("ACE_RUSTC_VERSION"), "\0");
 const TARGET_C: &str = concat!(env!("ACE_TARGET"), "\0");
@@ -442,19 +429,9 @@ pub unsafe fn __register(
             STATUS_ERROR
         }
         Err(payload) => {
-            raw.message = Some(panic_message(payload.as_ref()));
+            raw.message = Some(crate::spawn::panic_message(payload.as_ref()));
             STATUS_PANIC
         }
-    }
-}
-
-fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = payload.downcast_ref::<&str>() {
-        (*s).to_string()
-    } else if let Some(s) = payload.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "a panic with a non-string payload".into()
     }
 }
 
@@ -463,7 +440,7 @@ fn panicked(kind: &str, op: &'static str, payload: &(dyn std::any::Any + Send)) 
         ErrorKind::Unexpected,
         format!(
             "plugin backend `{kind}` panicked in {op}: {}",
-            panic_message(payload)
+            crate::spawn::panic_message(payload)
         ),
     )
     .with_operation(op)

@@ -279,16 +279,28 @@ impl Registry {
         }
     }
 
+    /// The first kind registered both here and in `other`, with its slot: what [`merge`]
+    /// refuses.
+    ///
+    /// [`merge`]: Registry::merge
+    pub fn clash(&self, other: &Registry) -> Option<(Slot, String)> {
+        Slot::ALL.into_iter().find_map(|slot| {
+            let mine = self.kinds(slot);
+            other
+                .kinds(slot)
+                .into_iter()
+                .find(|k| mine.contains(k))
+                .map(|k| (slot, k))
+        })
+    }
+
     /// Moves every factory and rule of `other` into this registry. A kind registered in both
     /// is an error naming the slot and kind, and then nothing moves.
     pub fn merge(&mut self, other: Registry) -> Result<()> {
-        for slot in Slot::ALL {
-            let mine = self.kinds(slot);
-            if let Some(k) = other.kinds(slot).into_iter().find(|k| mine.contains(k)) {
-                return Err(Error::config(format!(
-                    "[{slot}] kind \"{k}\" is already registered; a plugin may add kinds, not replace them"
-                )));
-            }
+        if let Some((slot, k)) = self.clash(&other) {
+            return Err(Error::config(format!(
+                "[{slot}] kind \"{k}\" is already registered; a plugin may add kinds, not replace them"
+            )));
         }
         let Registry {
             planners,

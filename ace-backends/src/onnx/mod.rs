@@ -43,7 +43,7 @@ where
 {
     tokio::task::spawn_blocking(f).await.map_err(|e| {
         let why = if e.is_panic() {
-            runtime::panic_message(&*e.into_panic())
+            ace_core::spawn::panic_message(&*e.into_panic())
         } else {
             "the task was cancelled".to_string()
         };

@@ -160,18 +160,7 @@ fn load(path: &Path, source: Source) -> Result<Runtime> {
             environment,
         }),
         Ok(Err(e)) => Err(fail(e)),
-        Err(panic) => Err(fail(panic_message(&*panic))),
-    }
-}
-
-/// The text of a caught panic.
-pub(crate) fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = panic.downcast_ref::<&str>() {
-        (*s).to_string()
-    } else if let Some(s) = panic.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "it panicked".to_string()
+        Err(panic) => Err(fail(ace_core::spawn::panic_message(&*panic))),
     }
 }
 

@@ -263,7 +263,7 @@ impl HttpClient {
             .await
             .map_err(lost)?;
         let conn = tokio::spawn(conn);
-        let _stop_conn = AbortOnDrop(conn);
+        let _stop_conn = ace_core::spawn::AbortOnDrop::new(conn);
 
         let mut req = Request::builder()
             .method("POST")
@@ -360,14 +360,6 @@ impl HttpClient {
         Completion::from_response(parsed).ok_or_else(|| {
             Failure::Fatal(Error::backend("the planner server's reply has no choices"))
         })
-    }
-}
-
-struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
-
-impl<T> Drop for AbortOnDrop<T> {
-    fn drop(&mut self) {
-        self.0.abort();
     }
 }
 

@@ -714,7 +714,7 @@ fn side_zone(configured: &str, word: &str, zones: &[String]) -> Result<String> {
     scene::resolve_zone(configured, zones).or_else(|e| {
         let found: Vec<&String> = zones
             .iter()
-            .filter(|z| scene::normalise(z).split(' ').any(|w| w == word))
+            .filter(|z| scene::normalise(z).split('_').any(|w| w == word))
             .collect();
         match found.as_slice() {
             [z] => Ok((*z).clone()),

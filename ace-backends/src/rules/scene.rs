@@ -71,7 +71,7 @@ impl Cube {
 pub(crate) fn cubes(objects: &[ObjectRecord]) -> Vec<Cube> {
     let mut out: Vec<Cube> = objects
         .iter()
-        .filter(|o| o.attributes.get("kind").is_none_or(|k| k != "zone"))
+        .filter(|o| !o.is_zone())
         .filter_map(|o| {
             let label = o
                 .attributes
@@ -102,13 +102,10 @@ pub(crate) fn numbers_on_table(cubes: &[Cube]) -> String {
     n.iter().map(i64::to_string).collect::<Vec<_>>().join(", ")
 }
 
-/// Case, `_`, `-` and repeated spaces ignored: `slot_1` == `Slot 1`.
+/// Case, `_`, `-`, repeated spaces and a leading "the" ignored: `slot_1` == `Slot 1`
+/// ([`ace_core::zone::zone_key`]).
 pub(crate) fn normalise(name: &str) -> String {
-    name.to_lowercase()
-        .replace(['_', '-'], " ")
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ")
+    ace_core::zone::zone_key(name)
 }
 
 /// The workspace zone `wanted` means, spelled exactly as the workspace spells it.
@@ -132,7 +129,7 @@ pub(crate) fn resolve_zone(wanted: &str, zones: &[String]) -> Result<String> {
 
 /// Whether two zone names mean the same zone.
 pub(crate) fn same_zone(a: &str, b: &str) -> bool {
-    normalise(a) == normalise(b)
+    ace_core::zone::same_zone(a, b)
 }
 
 /// A pick-and-place sub-goal for a cube into a zone.

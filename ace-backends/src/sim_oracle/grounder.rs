@@ -302,6 +302,7 @@ impl Grounder for SimOracleGrounder {
                 name: format!("{} cube", o.symbol),
                 aliases,
                 role: None,
+                kind: ace_core::ObjectKind::Object,
                 attributes: [
                     ("value".to_string(), value.to_string()),
                     ("kind".to_string(), o.kind.clone()),
@@ -320,7 +321,7 @@ impl Grounder for SimOracleGrounder {
             out.push(ObjectRecord {
                 id: z.name.clone(),
                 name: z.name.replace('_', " "),
-                attributes: [("kind".to_string(), "zone".to_string())].into(),
+                kind: ace_core::memory::ObjectKind::Zone,
                 ..Default::default()
             });
         }

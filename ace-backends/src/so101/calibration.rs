@@ -48,6 +48,17 @@ pub struct MotorCalibration {
     pub range_max: i32,
 }
 
+impl MotorCalibration {
+    /// A placeholder before a motor is calibrated: id 0, no offset, the full 12-bit range.
+    pub const UNSET: MotorCalibration = MotorCalibration {
+        id: 0,
+        drive_mode: 0,
+        homing_offset: 0,
+        range_min: 0,
+        range_max: 4095,
+    };
+}
+
 /// A whole arm's calibration, one entry per motor in [`MOTORS`] order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Calibration {
@@ -67,13 +78,7 @@ impl Calibration {
                 motor_names()
             )));
         }
-        let mut motors = [MotorCalibration {
-            id: 0,
-            drive_mode: 0,
-            homing_offset: 0,
-            range_min: 0,
-            range_max: 4095,
-        }; 6];
+        let mut motors = [MotorCalibration::UNSET; 6];
         for (i, (name, id)) in MOTORS.iter().enumerate() {
             let m = map.get(*name).ok_or_else(|| {
                 Error::config(format!("calibration JSON: motor `{name}` is missing"))

@@ -361,13 +361,7 @@ pub fn calibrate(
         std::thread::sleep(Duration::from_millis(20));
     }
     let wrist_roll = 4;
-    let mut motors = [MotorCalibration {
-        id: 0,
-        drive_mode: 0,
-        homing_offset: 0,
-        range_min: 0,
-        range_max: 4095,
-    }; 6];
+    let mut motors = [MotorCalibration::UNSET; 6];
     for i in 0..6 {
         let (lo, hi) = if i == wrist_roll {
             (0, 4095)

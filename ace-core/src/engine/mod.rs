@@ -30,6 +30,7 @@ use crate::error::{Error, ErrorKind, Result};
 use crate::memory::{DialogueTurn, Memory, Record, RunOrigin, Speaker, TaskId, TaskStatus};
 use crate::outcome::{Decision, Outcome, ReplanScope, StepReport};
 use crate::registry::Stack;
+use crate::spawn::AbortOnDrop;
 use crate::traits::{
     Approver, Arm, ArmInfo, Camera, Capability, Delta, Grounder, MemoryStore, Plan, PlanRequest,
     Planner, ReplanRequest, Tracker, VaPolicy,
@@ -37,31 +38,10 @@ use crate::traits::{
 use crate::workflow::Workflow;
 use perception::Perception;
 
-/// Aborts a spawned task when dropped, so no child outlives a cancelled parent.
-struct AbortOnDrop<T>(tokio::task::JoinHandle<T>);
-
-impl<T> Drop for AbortOnDrop<T> {
-    fn drop(&mut self) {
-        self.0.abort();
-    }
-}
-
-impl<T> AbortOnDrop<T> {
-    async fn join(mut self) -> Result<T> {
-        (&mut self.0).await.map_err(|e| {
-            if e.is_panic() {
-                Error::unexpected(format!("a backend task panicked: {e}"))
-            } else {
-                Error::new(ErrorKind::Cancelled, "task cancelled")
-            }
-        })
-    }
-}
-
 fn spawn_child<T: Send + 'static>(
     fut: impl std::future::Future<Output = T> + Send + 'static,
 ) -> AbortOnDrop<T> {
-    AbortOnDrop(tokio::spawn(fut))
+    AbortOnDrop::new(tokio::spawn(fut))
 }
 
 /// Send side of a running engine: user messages and cancellation, from any task.
@@ -843,5 +823,5 @@ impl Run {
 }
 
 fn is_zone(o: &crate::memory::ObjectRecord) -> bool {
-    o.attributes.get("kind").is_some_and(|k| k == "zone")
+    o.is_zone()
 }

@@ -320,7 +320,7 @@ impl Run {
                     .objects
                     .values()
                     .filter(|o| Some(&o.id) != pick_id)
-                    .filter(|o| o.attributes.get("kind").is_none_or(|k| k != "zone"))
+                    .filter(|o| !o.is_zone())
                     .filter_map(|o| o.last_mask.clone())
                     .filter(|m| m.size() == pick.size())
                     .collect();

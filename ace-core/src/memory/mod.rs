@@ -48,11 +48,26 @@ impl std::fmt::Display for TaskId {
     }
 }
 
+/// What a scene entry is: something to pick, or a region of the table to place into.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum ObjectKind {
+    /// A movable object.
+    #[default]
+    Object,
+    /// A named region of the workspace (`slot_1`, `left_area`); never picked.
+    Zone,
+}
+
 /// An object in task-scoped memory; its `id` survives corrections and re-grounding.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct ObjectRecord {
     /// Stable identity within the task.
     pub id: ObjectId,
+    /// An object or a zone.
+    #[serde(default)]
+    pub kind: ObjectKind,
     /// Its main name, e.g. `"7 cube"`.
     pub name: String,
     /// Other names people used for it ("the seven", "that one").
@@ -76,6 +91,12 @@ pub struct ObjectRecord {
 }
 
 impl ObjectRecord {
+    /// Whether it is a zone. Journals written by 0.1 marked zones with the attribute
+    /// `kind = "zone"` instead of [`ObjectKind::Zone`]; they read the same.
+    pub fn is_zone(&self) -> bool {
+        self.kind == ObjectKind::Zone || self.attributes.get("kind").is_some_and(|k| k == "zone")
+    }
+
     /// Whether `name` is its name or one of its aliases (case-insensitive).
     pub fn answers_to(&self, name: &str) -> bool {
         let n = name.trim().to_lowercase();

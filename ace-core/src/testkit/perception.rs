@@ -182,7 +182,7 @@ impl Grounder for FakeGrounder {
         out.extend(s.zones.iter().map(|z| ObjectRecord {
             id: z.name.replace(' ', "_"),
             name: z.name.clone(),
-            attributes: [("kind".to_string(), "zone".to_string())].into(),
+            kind: crate::memory::ObjectKind::Zone,
             ..Default::default()
         }));
         Ok(out)
