@@ -282,6 +282,42 @@ impl BinaryMask {
         cur
     }
 
+    /// The region grown by `radius` pixels in every direction (a square neighbourhood: a
+    /// pixel is set when any pixel within `radius` along both axes is), in two linear passes.
+    pub fn dilated(&self, radius: u32) -> BinaryMask {
+        if radius == 0 {
+            return self.clone();
+        }
+        let (w, h, r) = (self.width as usize, self.height as usize, radius as usize);
+        // Along rows, then along columns: a running count of set pixels in the window.
+        let pass = |src: &[u8], len: usize, lines: usize, at: &dyn Fn(usize, usize) -> usize| {
+            let mut out = vec![0u8; src.len()];
+            for line in 0..lines {
+                let mut count = 0usize;
+                for i in 0..len.min(r) {
+                    count += (src[at(line, i)] != 0) as usize;
+                }
+                for i in 0..len {
+                    if i + r < len {
+                        count += (src[at(line, i + r)] != 0) as usize;
+                    }
+                    if i > r {
+                        count -= (src[at(line, i - r - 1)] != 0) as usize;
+                    }
+                    out[at(line, i)] = (count > 0) as u8;
+                }
+            }
+            out
+        };
+        let rows = pass(&self.data, w, h, &|y, x| y * w + x);
+        let data = pass(&rows, h, w, &|x, y| y * w + x);
+        BinaryMask {
+            width: self.width,
+            height: self.height,
+            data,
+        }
+    }
+
     /// `(width, height)`.
     pub fn size(&self) -> (u32, u32) {
         (self.width, self.height)
@@ -779,6 +815,30 @@ impl<'de> Deserialize<'de> for GoalMask {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dilation_grows_by_the_radius_and_agrees_with_brute_force() {
+        let mut m = BinaryMask::empty(30, 20);
+        m.set(0, 0, true);
+        m.set(10, 10, true);
+        m.set(29, 19, true);
+        m.set(12, 10, true);
+        for r in 0..4u32 {
+            let d = m.dilated(r);
+            for y in 0..20u32 {
+                for x in 0..30u32 {
+                    let near = (0..20u32).any(|v| {
+                        (0..30u32).any(|u| m.get(u, v) && u.abs_diff(x) <= r && v.abs_diff(y) <= r)
+                    });
+                    assert_eq!(d.get(x, y), near, "r {r} at ({x}, {y})");
+                }
+            }
+        }
+        assert_eq!(
+            square(40, 40, 10, 10, 5).dilated(2).bbox().unwrap().width(),
+            9
+        );
+    }
 
     fn square(w: u32, h: u32, x0: u32, y0: u32, s: u32) -> BinaryMask {
         BinaryMask::rect(

@@ -2,8 +2,8 @@
 //!
 //! Task-agnostic: only the mask, the depth map, the camera's intrinsics and extrinsics and the
 //! table height are used. The pick target is the centre of the object under the pick region
-//! (its top face gives x, y, height and yaw); the place target puts that centre where the
-//! place footprint says, on whatever surface lies under it.
+//! (its top face gives x, y, height and yaw); the place target stands it where the place
+//! footprint's standing point says, on whatever surface lies under it.
 
 use ace_core::{BinaryMask, Error, Frame, MaskRole, PixelPoint, Result};
 use nalgebra::Point3;
@@ -179,17 +179,24 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
     let pick = Point3::new(cx, cy, table_z + height / 2.0);
     let yaw = face_yaw(&top);
 
-    // The footprint is the pick region moved in the image: its centroid is where the object's
-    // image centroid goes. Carry the offset between the surface point seen at the pick
-    // centroid and the object's centre over to the place centroid, on whatever surface lies
-    // under the footprint (the table, or the top of an object to stack on).
-    let surface_z = percentile(pts.iter().map(|p| p.z).collect(), 0.5);
+    // The footprint is the pick region moved in the image, so the object's standing point (its
+    // centre dropped to the table, in the image) moves with it: the base goes where the
+    // footprint's standing point lies, on whatever surface is under the footprint (the table,
+    // or the top of an object to stack on). ace-core aims and verifies placements by this same
+    // point (`engine::place::standing_point`), so what is aimed at is what lands.
     let pick_px = mask
         .centroid(MaskRole::Pick)
         .ok_or_else(|| Error::perception("empty pick region"))?;
     let place_px = footprint_centroid(mask)?;
-    let s_pick = ray_at_height(frame, pick_px, surface_z)?;
-    let (ox, oy) = (pick.x - s_pick.x, pick.y - s_pick.y);
+    let (_, ext) = need_geometry(frame)?;
+    let stand_pick = frame
+        .intrinsics
+        .project(&(ext.inverse() * Point3::new(cx, cy, table_z)))
+        .ok_or_else(|| Error::perception("the object's base is behind the camera"))?;
+    let stand_place = PixelPoint::new(
+        place_px.x + (stand_pick.x - pick_px.x),
+        place_px.y + (stand_pick.y - pick_px.y),
+    );
     let under = region_points(frame, &mask.place())?;
     // The median, not the top: a footprint that grazes a neighbouring object must not turn a
     // table placement into a stack. Less than half the object's height is the table.
@@ -203,8 +210,8 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
             z
         }
     };
-    let s_place = ray_at_height(frame, place_px, base_z + (surface_z - table_z))?;
-    let place = Point3::new(s_place.x + ox, s_place.y + oy, base_z + height / 2.0);
+    let base = ray_at_height(frame, stand_place, base_z)?;
+    let place = Point3::new(base.x, base.y, base_z + height / 2.0);
     Ok(Targets {
         pick,
         yaw,

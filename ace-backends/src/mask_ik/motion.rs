@@ -141,6 +141,29 @@ impl Builder {
 
 pub use crate::kinematics::closing_direction;
 
+/// The lowest height the object is carried at, metres: a held cube then clears cubes standing
+/// on the table.
+const MIN_LIFT_M: f64 = 0.04;
+
+/// How high above `p` to carry: `lift_height`, or lower where the arm cannot reach that high
+/// there (near the base and at the far edge the reachable column is short), down to
+/// [`MIN_LIFT_M`] in 1 cm steps: the first height whose IK lands within 2 mm.
+fn reachable_lift(
+    cfg: &MotionConfig,
+    p: Point3<f64>,
+    target: &dyn Fn(Point3<f64>) -> IkTarget,
+) -> f64 {
+    let mut h = cfg.lift_height;
+    while h > MIN_LIFT_M {
+        let t = target(p + Vector3::z() * h);
+        if kinematics::solve(&t, &kinematics::seed_towards(&t.position)).position_error <= 0.002 {
+            return h;
+        }
+        h -= 0.01;
+    }
+    h.max(MIN_LIFT_M.min(cfg.lift_height))
+}
+
 /// Plans the whole primitive from the current joints to the rest pose.
 pub fn plan(
     cfg: &MotionConfig,
@@ -199,11 +222,20 @@ pub fn plan(
     b.joint_move(q, t_close * 0.4, 0.0);
     b.joint_move(q, t_close * 0.6, 0.0);
     starts[3] = b.out.len();
-    let lifted = pick + Vector3::z() * cfg.lift_height;
+    let lifted = pick + Vector3::z() * reachable_lift(cfg, pick, &|p| carry_t(p, 0.02));
     b.cartesian(pick, lifted, t_lift, &|p| carry_t(p, 0.02));
     starts[4] = b.out.len();
     let release = place + Vector3::z() * cfg.release_clearance;
-    let above_place = release + Vector3::z() * cfg.lift_height;
+    let above_place = release + Vector3::z() * reachable_lift(cfg, release, &|p| carry_t(p, 0.02));
+    // Straight down over the last 2 cm only: higher up the arm cannot point its tool straight
+    // down everywhere (10 cm up, the solver gave up ~20 mm of position for it).
+    const UPRIGHT_BELOW_M: f64 = 0.02;
+    let lower_t = |p: Point3<f64>| {
+        let h = (p.z - release.z).max(0.0);
+        let top = (above_place.z - release.z).max(UPRIGHT_BELOW_M + 1e-6);
+        let f = ((h - UPRIGHT_BELOW_M) / (top - UPRIGHT_BELOW_M)).clamp(0.0, 1.0);
+        carry_t(p, 0.3 + (0.02 - 0.3) * f)
+    };
     let seed = {
         let mut s = kinematics::seed_towards(&above_place);
         s[1..].copy_from_slice(&b.q[1..]);
@@ -212,7 +244,7 @@ pub fn plan(
     let q_above = b.ik(&carry_t(above_place, 0.02), &seed);
     b.joint_move(q_above, t_carry, 0.0);
     starts[5] = b.out.len();
-    b.cartesian(above_place, release, t_lower, &|p| carry_t(p, 0.3));
+    b.cartesian(above_place, release, t_lower, &lower_t);
     starts[6] = b.out.len();
     let q = b.q;
     b.joint_move(q, t_open, cfg.release_open);
@@ -229,5 +261,64 @@ pub fn plan(
         commands: b.out,
         phase_start: starts,
         worst_ik_error: b.worst,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two bench placements whose 10 cm carry height was out of reach above the place (a
+    /// 20 mm IK miss aborted them): carried lower, they land within millimetres.
+    #[test]
+    fn carries_lower_where_the_arm_cannot_reach_high() {
+        let cfg = MotionConfig::default();
+        for (pick, place) in [
+            ((0.109, 0.217), (0.097, -0.088)),
+            ((0.205, 0.092), (0.194, 0.180)),
+        ] {
+            let t = plan(
+                &cfg,
+                &cfg.rest_pose,
+                1.0,
+                Point3::new(pick.0, pick.1, 0.0127),
+                0.0,
+                Point3::new(place.0, place.1, 0.0127),
+                0.02,
+            );
+            assert!(
+                t.worst_ik_error < 0.005,
+                "{pick:?} → {place:?}: {}",
+                t.worst_ik_error
+            );
+        }
+        // Where the full height is reachable it is kept, and the primitive lands within
+        // millimetres all over the zones.
+        let carry = |p| IkTarget {
+            position: p,
+            down_weight: 0.02,
+            closing_dir: None,
+            tool_offset: 0.0,
+        };
+        let p = Point3::new(0.2, 0.0, 0.0127);
+        assert_eq!(reachable_lift(&cfg, p, &carry), cfg.lift_height);
+        for (x, y) in [
+            (0.22, -0.09),
+            (0.22, 0.09),
+            (0.14, 0.14),
+            (0.1, -0.1),
+            (0.2, -0.18),
+        ] {
+            let t = plan(
+                &cfg,
+                &cfg.rest_pose,
+                1.0,
+                Point3::new(0.18, 0.0, 0.0127),
+                0.3,
+                Point3::new(x, y, 0.0127),
+                0.02,
+            );
+            assert!(t.worst_ik_error < 0.005, "({x}, {y}): {}", t.worst_ik_error);
+        }
     }
 }

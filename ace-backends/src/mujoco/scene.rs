@@ -374,3 +374,33 @@ mod tests {
         );
     }
 }
+
+#[cfg(test)]
+mod zone_reach {
+    use super::*;
+
+    /// Everywhere the tasks may place a cube — every zone, 5 mm in from its edges (placement
+    /// aims further in), at any yaw — is where the arm reaches top-down: the same bound as
+    /// for the cubes of a layout.
+    #[test]
+    fn every_zone_is_reachable_everywhere() {
+        const INSET: f64 = 0.005;
+        for &(cx, cy, hx, hy) in &KEEP_OUT {
+            let n = 8;
+            for i in 0..=n {
+                for j in 0..=n {
+                    let x = cx - hx + INSET + 2.0 * (hx - INSET) * i as f64 / n as f64;
+                    let y = cy - hy + INSET + 2.0 * (hy - INSET) * j as f64 / n as f64;
+                    for yaw in [-0.6f64, -0.3, 0.0, 0.3, 0.6] {
+                        let c = nalgebra::Point3::new(x, y, CUBE_SIZE / 2.0);
+                        let e = crate::kinematics::top_down_reach_error(c, yaw, APPROACH_M);
+                        assert!(
+                            e <= 0.01,
+                            "zone at ({cx}, {cy}): ({x:.3}, {y:.3}) yaw {yaw} misses by {e}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

@@ -138,9 +138,10 @@ pub const PLACE_MARGIN_PX: u32 = 3;
 /// Where the footprint's centroid goes so the object stands in a zone. `offset` is the
 /// object's [`standing_offset`]: placement moves the same standing point verification reads,
 /// so what is aimed at is what is checked. The standing point goes on the spot nearest the
-/// zone's centre that lies [`PLACE_MARGIN_PX`] inside it with the footprint clear of
-/// `occupied` and in the image; when no spot is clear, on the one whose footprint overlaps
-/// the others least.
+/// zone's centre that lies [`PLACE_MARGIN_PX`] inside it with the footprint in the image and
+/// clear of `occupied` by half the object's width (the open jaws need that room beside it:
+/// footprints that merely do not touch in the image put a neighbour in the jaws' way); when
+/// no spot is clear, on the one whose footprint overlaps the others least.
 pub fn free_spot_in_zone(
     zone: &BinaryMask,
     pick: &BinaryMask,
@@ -172,6 +173,8 @@ pub fn free_spot_in_zone(
         }
     }
     candidates.sort_by(|a, b| a.distance(&centre).total_cmp(&b.distance(&centre)));
+    let clearance = (pb.width().min(pb.height()) / 2).max(1);
+    let occupied: Vec<BinaryMask> = occupied.iter().map(|o| o.dilated(clearance)).collect();
     let mut least: Option<(u64, PixelPoint)> = None;
     for c in candidates.into_iter().take(600) {
         let footprint = pick.moved_to(to_centroid(c))?;
@@ -179,7 +182,7 @@ pub fn free_spot_in_zone(
             continue; // partly outside the image
         }
         let mut overlap = 0;
-        for o in occupied {
+        for o in &occupied {
             overlap += footprint.intersection_area(o)? as u64;
         }
         if overlap == 0 {
@@ -221,13 +224,16 @@ mod tests {
         let taken = pick.moved_to(first).unwrap();
         let second = free_spot_in_zone(&zone, &pick, offset, std::slice::from_ref(&taken)).unwrap();
         let fp = pick.moved_to(second).unwrap();
-        assert_eq!(fp.intersection_area(&taken).unwrap(), 0);
+        assert_eq!(fp.intersection_area(&taken.dilated(5)).unwrap(), 0);
         // The standing point (below the centroid) is what lands on the zone, well inside it.
         let c = zone.centroid().unwrap();
         assert!((first.y + offset.y - c.y).abs() < 4.0, "{first:?}");
         for p in [first, second] {
             let s = PixelPoint::new(p.x + offset.x, p.y + offset.y);
-            assert!(stands_in(&zone_interior(&zone, PLACE_MARGIN_PX - 1), s), "{s:?}");
+            assert!(
+                stands_in(&zone_interior(&zone, PLACE_MARGIN_PX - 1), s),
+                "{s:?}"
+            );
         }
     }
 }

@@ -664,7 +664,8 @@ impl Run {
         }
     }
 
-    /// Verification by mask overlap: where is the object now, against the place region?
+    /// Verification: where is the object now? In its zone (zone steps), or over the place
+    /// region (mask overlap, other steps).
     async fn verify(
         &mut self,
         goal: &SubGoal,
@@ -703,13 +704,15 @@ impl Run {
         let cfg = &self.parts.config;
         let place_iou = footprint.iou(&region)?;
         let pick_iou = approved.iou(MaskRole::Pick, &region)?;
-        let outcome = if place_iou >= cfg.place_iou {
-            // Overlap with the footprint is not enough at a zone's edge: the object must stand
-            // in the zone.
-            match self.in_zone(zone, &frame, &region).await? {
-                Some(false) => Outcome::Misplaced { iou: place_iou },
-                _ => Outcome::Succeeded { iou: place_iou },
-            }
+        // A zone step asked for the object to stand in the zone, and that is what is checked:
+        // overlap with the footprint is not enough at a zone's edge, and not needed inside it
+        // (the object's image changes shape across the table, and it may turn as it is set
+        // down). Other steps are judged by overlap with the footprint they were given.
+        let stands = self.in_zone(zone, &frame, &region).await?;
+        let outcome = if stands == Some(true) || stands.is_none() && place_iou >= cfg.place_iou {
+            Outcome::Succeeded { iou: place_iou }
+        } else if stands == Some(false) && place_iou >= cfg.place_iou {
+            Outcome::Misplaced { iou: place_iou }
         } else if pick_iou >= cfg.stay_iou {
             Outcome::GraspMissed
         } else if place_iou > 0.0 {
