@@ -25,6 +25,7 @@ fn scene(n: usize) -> PlanRequest {
                 last_mask: None,
                 position: Some(PixelPoint::new(20.0 * i as f32, 100.0)),
                 zone: Some("tray".into()),
+                ..Default::default()
             }
         })
         .collect();

@@ -52,7 +52,7 @@ mod tests {
     #[tokio::test]
     async fn a_panic_is_an_unexpected_error_with_its_text() {
         let t = AbortOnDrop::new(tokio::spawn(async { panic!("boom") }));
-        let e = t.join().await.map(|()| ()).unwrap_err();
+        let e = t.join().await.unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Unexpected);
         assert!(e.message().contains("boom"), "{e}");
         let s = std::panic::catch_unwind(|| panic!("{}", 7)).unwrap_err();

@@ -419,6 +419,7 @@ fn object(id: &str, name: &str, value: &str, kind: &str, x: f32, zone: &str) -> 
         last_mask: None,
         position: Some(PixelPoint::new(x, 180.0)),
         zone: Some(zone.into()),
+        ..Default::default()
     }
 }
 

@@ -70,8 +70,11 @@ const FORMULA: &[(&str, &str)] = &[
     ("can you make an equation for thirteen?", "6 + 7"),
 ];
 
+/// Values that must go left, and right.
+type Sides = (&'static [&'static str], &'static [&'static str]);
+
 /// Retrieval instructions and the values that must go left and right.
-const RETRIEVAL: &[(&str, (&[&str], &[&str]))] = &[
+const RETRIEVAL: &[(&str, Sides)] = &[
     (
         "move the cubes below 4 to the left side, everything else to the right side",
         (&["1", "2", "3"], &["4", "5", "6", "7"]),
