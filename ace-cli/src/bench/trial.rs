@@ -111,27 +111,46 @@ fn symbol_of(truth: &SimTruth, id: &str) -> Option<String> {
     truth.object(id).map(|o| o.symbol.clone())
 }
 
-/// Where an object whose image centroid is `centroid` stands, as a pixel, if it stands at the
-/// zone `z`: the centroid shifted by the image of the drop from its centre (`half` above the
-/// table) to the table under it, from the true camera model. The judge of a footprint: an
-/// object placed on it stands there.
+/// Where an object placed on a footprint whose centroid is `place` stands, as a pixel: the
+/// footprint is the pick region moved, so the object's standing point (its centre dropped to
+/// the table) moves with it. The offset from region centroid to standing point is read from the
+/// truth when the object is still where it started (`start`, its true centre then, against
+/// `pick`, the approved pick region's centroid), and otherwise from the true camera model at the
+/// zone (`half`: the object's centre height). The judge of a footprint: an object placed on it
+/// stands there.
 fn standing_pixel(
     frame: &ace_core::Frame,
     z: &ace_backends::sim::TruthZone,
-    centroid: ace_core::PixelPoint,
-    half: f64,
+    pick: Option<ace_core::PixelPoint>,
+    place: ace_core::PixelPoint,
+    start: Option<[f64; 3]>,
 ) -> Option<ace_core::PixelPoint> {
     let pose = frame.extrinsics?.inverse();
-    let at = |h: f64| {
+    let project = |x: f64, y: f64, h: f64| {
         frame
             .intrinsics
-            .project(&(pose * nalgebra::Point3::new(z.centre[0], z.centre[1], z.centre[2] + h)))
+            .project(&(pose * nalgebra::Point3::new(x, y, h)))
     };
-    let (centre, base) = (at(half)?, at(0.0)?);
-    Some(ace_core::PixelPoint::new(
-        centroid.x + base.x - centre.x,
-        centroid.y + base.y - centre.y,
-    ))
+    let from_start = match (pick, start) {
+        (Some(pick), Some([x, y, h])) => {
+            let (centre, base) = (project(x, y, h)?, project(x, y, 0.0)?);
+            // Still where it started: the approved region is on the object's start.
+            (centre.distance(&pick) <= 3.0).then(|| (base.x - pick.x, base.y - pick.y))
+        }
+        _ => None,
+    };
+    let (dx, dy) = match from_start {
+        Some(d) => d,
+        None => {
+            let half = start.map_or(0.0, |p| p[2]);
+            let (centre, base) = (
+                project(z.centre[0], z.centre[1], z.centre[2] + half)?,
+                project(z.centre[0], z.centre[1], z.centre[2])?,
+            );
+            (base.x - centre.x, base.y - centre.y)
+        }
+    };
+    Some(ace_core::PixelPoint::new(place.x + dx, place.y + dy))
 }
 
 fn in_zone(truth: &SimTruth, id: &str, zone: &str) -> bool {
@@ -212,6 +231,7 @@ pub async fn run_trial(
             }
             EventKind::TrackingStarted {
                 object_id,
+                pick_centroid,
                 place_centroid,
                 ..
             } => {
@@ -227,11 +247,11 @@ pub async fn run_trial(
                         .iter()
                         .find(|z| canonical_zone(&z.name) == canonical_zone(name))
                         .and_then(|z| {
-                            let half = object_id
+                            let at_start = object_id
                                 .as_deref()
                                 .and_then(|id| start.object(id))
-                                .map_or(0.0, |o| o.position[2] - z.centre[2]);
-                            let stands = standing_pixel(&frame, z, *c, half)?;
+                                .map(|o| o.position);
+                            let stands = standing_pixel(&frame, z, *pick_centroid, *c, at_start)?;
                             let region = zone_region(world.as_ref(), &frame, z)?;
                             Some(
                                 stands.x >= 0.0
