@@ -106,6 +106,8 @@ pub(crate) fn line(e: &Event) -> Option<String> {
         EventKind::UserMessage { text } => format!("user: {text}"),
         EventKind::ArmStopped { reason } => format!("arm stopped ({reason})"),
         EventKind::TaskFinished { status } => format!("finished: {status:?}"),
+        // An event this build of `ace` does not know yet (a newer ace-core).
+        other => format!("{other:?}"),
     };
     Some(format!("{t:7.2}s {step}{body}"))
 }

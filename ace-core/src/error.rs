@@ -9,6 +9,7 @@ use std::fmt;
 /// What went wrong, as a closed set the engine can decide on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum ErrorKind {
     /// A configuration file, key or value is wrong.
     ConfigInvalid,

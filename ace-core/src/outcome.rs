@@ -8,6 +8,7 @@ use crate::error::{ErrorKind, ErrorReport};
 /// The verified result of executing one step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "outcome", rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Outcome {
     /// The object sits in the place region.
     Succeeded {
@@ -78,6 +79,7 @@ pub enum ReplanScope {
 /// What the engine does after an outcome.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "decision", rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Decision {
     /// Mark the step done and move to the next.
     Advance,

@@ -23,6 +23,7 @@ use crate::workflow::{ObjectId, SubGoal, Workflow};
 /// Something a backend can do beyond its trait's minimum.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Capability {
     /// Grounder: honours point prompts.
     PointPrompts,
@@ -92,6 +93,7 @@ pub struct PlanRequest {
 /// What changed, `Δ`, for a revision.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "delta", rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Delta {
     /// An execution report of the active step.
     Outcome {
@@ -178,6 +180,7 @@ pub trait Planner: Send + Sync {
 /// Whether a grounding query means an object or a workspace zone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum TargetKind {
     /// A movable object.
     #[default]
@@ -249,6 +252,7 @@ pub trait Grounder: Send + Sync {
 
 /// The tracked goal mask on a new frame, or the news that the object is gone.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub enum Track {
     /// The pick region moved with the object; the place region is unchanged.
     Visible {
@@ -428,6 +432,7 @@ pub struct Proposal {
 
 /// A human's correction of a proposed mask.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub enum Correction {
     /// Click points: re-ground the pick and/or the place target from them.
     Points {
@@ -442,6 +447,7 @@ pub enum Correction {
 
 /// What the human said about a proposal.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub enum Verdict {
     /// Execute it.
     Approve,

@@ -16,6 +16,7 @@ pub fn render_report(r: &StepReport) -> String {
             format!("The reviewer rejected the mask: \"{feedback}\". Revise this step.")
         }
         Outcome::Fault { error } => format!("A fault stopped the step: {}", error.message),
+        other => format!("The step ended {}.", other.name()),
     };
     serde_json::json!({
         "step": r.step_id,

@@ -199,6 +199,7 @@ pub fn revision_request(delta: &Delta, workflow: &Workflow, scope: ReplanScope) 
         }
         Delta::UserMessage { text } => format!("The user says: \"{text}\"\n"),
         Delta::SceneChange { description } => format!("The scene changed: {description}\n"),
+        other => format!("Something changed: {other:?}\n"),
     };
     s.push_str("The workflow now:\n");
     let cursor = workflow.cursor();

@@ -600,6 +600,7 @@ fn reason(req: &ReplanRequest, cubes: &[Cube], lost_ids: &[ObjectId]) -> String 
             format!("you said \"{}\"", text.trim())
         }
         ace_core::Delta::SceneChange { description } => description.clone(),
+        _ => "the workspace changed".into(),
     }
 }
 

@@ -83,7 +83,7 @@ impl Planner for RulesPlanner {
                 ace_core::Outcome::Rejected { feedback } => parse::feedback(feedback),
                 _ => parse::Feedback::default(),
             },
-            Delta::SceneChange { .. } => parse::Feedback::default(),
+            _ => parse::Feedback::default(),
         };
         match family {
             Family::Formula(spec) => formula::replan(&spec, &self.cfg, req, &fb),

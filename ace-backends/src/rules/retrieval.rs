@@ -957,7 +957,7 @@ pub(crate) fn replan(
     let spoken = match &req.delta {
         Delta::Feedback { .. } | Delta::UserMessage { .. } => true,
         Delta::Outcome { report } => matches!(report.outcome, ace_core::Outcome::Rejected { .. }),
-        Delta::SceneChange { .. } => false,
+        _ => false,
     };
     if let Some(pos) = active_pos.filter(|p| *p < plan.len())
         && (spoken || local)

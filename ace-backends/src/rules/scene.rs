@@ -191,10 +191,8 @@ pub(crate) fn evidence(req: &ReplanRequest) -> Evidence {
             Outcome::Rejected { .. } => {
                 e.rejected.insert(id);
             }
-            Outcome::GraspMissed
-            | Outcome::Dropped
-            | Outcome::Misplaced { .. }
-            | Outcome::Fault { .. } => *e.failures.entry(id).or_default() += 1,
+            // Every other outcome is a failure of the cube's step.
+            _ => *e.failures.entry(id).or_default() += 1,
         }
     }
     if let Delta::SceneChange { description } = &req.delta {

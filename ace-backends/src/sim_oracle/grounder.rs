@@ -282,6 +282,9 @@ impl Grounder for SimOracleGrounder {
                 }
                 Ok(out)
             }
+            other => Err(Error::unsupported(format!(
+                "sim-oracle grounding knows objects and zones, not {other:?} targets"
+            ))),
         }
     }
 

@@ -24,6 +24,7 @@ pub struct Event {
 /// What happened, with its evidence.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum EventKind {
     /// A task began (or resumed).
     TaskStarted {
