@@ -15,6 +15,7 @@
 mod arm;
 pub mod bench;
 mod cli;
+mod events;
 pub mod plugins;
 #[cfg(feature = "candle")]
 mod policy;

@@ -65,7 +65,7 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
     let mut scorer_events = engine.subscribe();
     let collected = tokio::spawn(async move {
         let mut v = Vec::new();
-        while let Ok(e) = scorer_events.recv().await {
+        while let Some(e) = crate::events::next(&mut scorer_events).await {
             v.push(e);
         }
         v
@@ -81,7 +81,7 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
             pb
         });
     let printer = tokio::spawn(async move {
-        while let Ok(e) = events.recv().await {
+        while let Some(e) = crate::events::next(&mut events).await {
             if quiet {
                 continue;
             }

@@ -209,13 +209,14 @@ pub async fn run_trial(
     let layout = positions(&start);
     let mut engine = Engine::new(stack);
     *handle.lock().unwrap_or_else(|p| p.into_inner()) = Some(engine.handle());
-    let mut rx = engine.subscribe();
+    let collector = crate::events::Collector::start(engine.subscribe());
     let task_id = TaskId::new(format!("bench-{index}"));
     let result = engine.run(task_id.clone(), ep.instruction.clone()).await;
-    let mut events = Vec::new();
-    while let Ok(e) = rx.try_recv() {
-        events.push(e);
-    }
+    let (events, missed) = collector.finish().await;
+    anyhow::ensure!(
+        missed == 0,
+        "the bench missed {missed} of the run's events; its record of the trial would be wrong"
+    );
     let truth = world.truth().await?;
     let final_positions = positions(&truth);
     let mem = Memory::replay(&engine.store().load(&task_id).await?);
