@@ -29,16 +29,14 @@ fn scene(n: usize) -> PlanRequest {
             }
         })
         .collect();
-    PlanRequest {
-        instruction: "make an equation that equals 7".into(),
-        objects,
-        zones: (1..=5)
-            .map(|i| format!("slot {i}"))
-            .chain(["tray".to_string()])
-            .collect(),
-        dialogue: vec![],
-        frame: None,
-    }
+    PlanRequest::new("make an equation that equals 7")
+        .with_objects(objects)
+        .with_zones(
+            (1..=5)
+                .map(|i| format!("slot {i}"))
+                .chain(["tray".to_string()])
+                .collect(),
+        )
 }
 
 const REPLY: &str = r#"{"choices":[{"finish_reason":"tool_calls","index":0,"message":{"role":"assistant","content":"",

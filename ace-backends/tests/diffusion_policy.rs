@@ -81,13 +81,7 @@ async fn the_mask_policy_keeps_the_va_policy_contract_in_radians() {
         .await
         .unwrap();
     let (joints, mask, arm) = (joints(), mask(), so101());
-    let input = PolicyInput {
-        frame: &frame,
-        joints: &joints,
-        mask: &mask,
-        arm: &arm,
-        executed: 0,
-    };
+    let input = PolicyInput::new(&frame, &joints, &mask, &arm);
     let chunks = behavior::policy(policy.as_mut(), &input, 10).await;
     // n_action_steps = 8; 20 executed actions: 8, 8, 4 and done
     let lens: Vec<usize> = chunks.iter().map(|c| c.actions.len()).collect();

@@ -230,13 +230,7 @@ async fn onnx_policy_acts_like_python_in_radians() {
     assert_eq!(policy.info().kind, "onnx");
     let frame = sam_frame(1).await;
     let (joints, mask, arm) = (policy_joints(), policy_mask(), so101());
-    let input = PolicyInput {
-        frame: &frame,
-        joints: &joints,
-        mask: &mask,
-        arm: &arm,
-        executed: 0,
-    };
+    let input = PolicyInput::new(&frame, &joints, &mask, &arm);
     let chunks = behavior::policy(policy.as_mut(), &input, 10).await;
     // 12 steps in chunks of 5: 5, 5, 2 and done.
     let lens: Vec<usize> = chunks.iter().map(|c| c.actions.len()).collect();
@@ -273,15 +267,12 @@ async fn onnx_sam_click_matches_the_python_decoder_thresholded() {
     for click in ["a", "b"] {
         let c = &m["sam"]["clicks"][click];
         let point = c["point"].as_array().unwrap();
-        let query = GroundQuery {
-            text: "the red block".into(),
-            points: vec![PixelPoint::new(
+        let query = GroundQuery::new("the red block", ace_core::TargetKind::Object)
+            .with_points(vec![PixelPoint::new(
                 point[0].as_f64().unwrap() as f32,
                 point[1].as_f64().unwrap() as f32,
-            )],
-            object_id: Some("block".into()),
-            ..Default::default()
-        };
+            )])
+            .with_object_id("block");
         let cands = sam.segment(&frame, &query).await.unwrap();
         let scores = c["scores"].as_array().unwrap();
         assert_eq!(cands.len(), scores.len(), "click {click}: candidates");
@@ -322,10 +313,8 @@ async fn onnx_sam_click_matches_the_python_decoder_thresholded() {
         "two clicks on one frame encode it once"
     );
     let next = sam_frame(8).await;
-    let q = GroundQuery {
-        points: vec![PixelPoint::new(26.0, 24.0)],
-        ..Default::default()
-    };
+    let q = GroundQuery::new("", ace_core::TargetKind::Object)
+        .with_points(vec![PixelPoint::new(26.0, 24.0)]);
     let again = sam.segment(&next, &q).await.unwrap();
     assert_eq!(sam.encoder_runs(), 2, "a new frame is encoded");
     assert_eq!(again[0].mask, tops[0], "same image, same click, same mask");
@@ -344,13 +333,7 @@ async fn a_missing_model_file_is_named() {
     let frame = sam_frame(1).await;
     let (joints, mask, arm) = (policy_joints(), policy_mask(), so101());
     let e = p
-        .act(&PolicyInput {
-            frame: &frame,
-            joints: &joints,
-            mask: &mask,
-            arm: &arm,
-            executed: 0,
-        })
+        .act(&PolicyInput::new(&frame, &joints, &mask, &arm))
         .await
         .unwrap_err();
     assert!(e.to_string().contains("no-such-policy.onnx"), "{e}");
@@ -444,13 +427,7 @@ async fn a_wrong_state_or_a_nan_is_a_clear_error() {
     let mut joints = policy_joints();
     joints.gripper = None;
     let e = p
-        .act(&PolicyInput {
-            frame: &frame,
-            joints: &joints,
-            mask: &mask,
-            arm: &arm,
-            executed: 0,
-        })
+        .act(&PolicyInput::new(&frame, &joints, &mask, &arm))
         .await
         .unwrap_err();
     assert!(
@@ -461,13 +438,7 @@ async fn a_wrong_state_or_a_nan_is_a_clear_error() {
     let mut joints = policy_joints();
     joints.positions[0] = f64::NAN;
     let e = p
-        .act(&PolicyInput {
-            frame: &frame,
-            joints: &joints,
-            mask: &mask,
-            arm: &arm,
-            executed: 0,
-        })
+        .act(&PolicyInput::new(&frame, &joints, &mask, &arm))
         .await
         .unwrap_err();
     assert!(e.to_string().contains("not finite"), "{e}");
@@ -490,10 +461,7 @@ async fn onnx_sam_without_points_is_unsupported() {
     let e = g
         .segment(
             &frame,
-            &GroundQuery {
-                text: "the red block".into(),
-                ..Default::default()
-            },
+            &GroundQuery::new("the red block", ace_core::TargetKind::Object),
         )
         .await
         .unwrap_err();
@@ -517,13 +485,7 @@ async fn a_missing_runtime_library_is_an_error_not_a_panic() {
     let frame = sam_frame(1).await;
     let (joints, mask, arm) = (policy_joints(), policy_mask(), so101());
     let e = p
-        .act(&PolicyInput {
-            frame: &frame,
-            joints: &joints,
-            mask: &mask,
-            arm: &arm,
-            executed: 0,
-        })
+        .act(&PolicyInput::new(&frame, &joints, &mask, &arm))
         .await
         .unwrap_err();
     let s = e.to_string();
@@ -542,10 +504,8 @@ async fn a_missing_runtime_library_is_an_error_not_a_panic() {
             &ctx(),
         )
         .unwrap();
-    let q = GroundQuery {
-        points: vec![PixelPoint::new(1.0, 1.0)],
-        ..Default::default()
-    };
+    let q = GroundQuery::new("", ace_core::TargetKind::Object)
+        .with_points(vec![PixelPoint::new(1.0, 1.0)]);
     let e = g.segment(&frame, &q).await.unwrap_err();
     assert!(e.to_string().contains(missing), "{e}");
 }

@@ -75,8 +75,10 @@ impl BackendInfo {
 // ---------------------------------------------------------------------------------------------
 // Planner
 
-/// The context `c` of a planning call: instruction, scene, dialogue.
+/// The context `c` of a planning call: instruction, scene, dialogue. Built by the engine
+/// (and by tests with [`PlanRequest::new`] and the `with_` methods); it may gain fields.
 #[derive(Debug, Clone, Default)]
+#[non_exhaustive]
 pub struct PlanRequest {
     /// The user's instruction `u`.
     pub instruction: String,
@@ -88,6 +90,40 @@ pub struct PlanRequest {
     pub dialogue: Vec<DialogueTurn>,
     /// The current frame, for planners with [`Capability::Vision`].
     pub frame: Option<Arc<Frame>>,
+}
+
+impl PlanRequest {
+    /// A request for an instruction, with no scene or dialogue yet.
+    pub fn new(instruction: impl Into<String>) -> Self {
+        PlanRequest {
+            instruction: instruction.into(),
+            ..Default::default()
+        }
+    }
+
+    /// With the objects in task memory.
+    pub fn with_objects(mut self, objects: Vec<ObjectRecord>) -> Self {
+        self.objects = objects;
+        self
+    }
+
+    /// With the workspace's zones.
+    pub fn with_zones(mut self, zones: Vec<String>) -> Self {
+        self.zones = zones;
+        self
+    }
+
+    /// With the dialogue so far, oldest first.
+    pub fn with_dialogue(mut self, dialogue: Vec<DialogueTurn>) -> Self {
+        self.dialogue = dialogue;
+        self
+    }
+
+    /// With the current frame.
+    pub fn with_frame(mut self, frame: Arc<Frame>) -> Self {
+        self.frame = Some(frame);
+        self
+    }
 }
 
 /// What changed, `Δ`, for a revision.
@@ -119,8 +155,10 @@ pub enum Delta {
     },
 }
 
-/// A revision request: `W' = R(W, Δ)`.
+/// A revision request: `W' = R(W, Δ)`. Built by the engine (and by tests with
+/// [`ReplanRequest::new`]); it may gain fields.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct ReplanRequest {
     /// Instruction, scene and dialogue as for planning.
     pub context: PlanRequest,
@@ -134,8 +172,28 @@ pub struct ReplanRequest {
     pub history: Vec<StepReport>,
 }
 
-/// A planner's answer.
+impl ReplanRequest {
+    /// A revision of `workflow` after `delta`, with no execution history.
+    pub fn new(context: PlanRequest, workflow: Workflow, delta: Delta, scope: ReplanScope) -> Self {
+        ReplanRequest {
+            context,
+            workflow,
+            delta,
+            scope,
+            history: Vec::new(),
+        }
+    }
+
+    /// With the execution reports so far, oldest first.
+    pub fn with_history(mut self, history: Vec<StepReport>) -> Self {
+        self.history = history;
+        self
+    }
+}
+
+/// A planner's answer: build it with [`Plan::new`] (it may gain fields).
 #[derive(Debug, Clone, PartialEq, Default)]
+#[non_exhaustive]
 pub struct Plan {
     /// The sub-goals: the whole workflow for `plan`, the replacement for `replan` (the active
     /// step for [`ReplanScope::Local`], every remaining step for [`ReplanScope::Global`]).
@@ -143,6 +201,22 @@ pub struct Plan {
     pub steps: Vec<SubGoal>,
     /// What the planner tells the user (shown and kept in the dialogue).
     pub message: Option<String>,
+}
+
+impl Plan {
+    /// A plan of these steps, with no message.
+    pub fn new(steps: Vec<SubGoal>) -> Self {
+        Plan {
+            steps,
+            message: None,
+        }
+    }
+
+    /// With a message for the user.
+    pub fn with_message(mut self, message: impl Into<String>) -> Self {
+        self.message = Some(message.into());
+        self
+    }
 }
 
 /// Turns an instruction into a workflow and revises it.
@@ -189,8 +263,10 @@ pub enum TargetKind {
     Zone,
 }
 
-/// An open-vocabulary grounding query.
+/// An open-vocabulary grounding query. Built by the engine (and by tests with
+/// [`GroundQuery::new`]); it may gain fields.
 #[derive(Debug, Clone, PartialEq, Default)]
+#[non_exhaustive]
 pub struct GroundQuery {
     /// What to find, e.g. `"the cube with the digit 7"`.
     pub text: String,
@@ -202,8 +278,32 @@ pub struct GroundQuery {
     pub object_id: Option<ObjectId>,
 }
 
-/// One instance a grounder found.
+impl GroundQuery {
+    /// A query for `text`, an object or a zone.
+    pub fn new(text: impl Into<String>, target: TargetKind) -> Self {
+        GroundQuery {
+            text: text.into(),
+            target,
+            ..Default::default()
+        }
+    }
+
+    /// With pixel prompts on the target.
+    pub fn with_points(mut self, points: Vec<PixelPoint>) -> Self {
+        self.points = points;
+        self
+    }
+
+    /// With the task-memory object meant.
+    pub fn with_object_id(mut self, id: impl Into<ObjectId>) -> Self {
+        self.object_id = Some(id.into());
+        self
+    }
+}
+
+/// One instance a grounder found: build it with [`Candidate::new`] (it may gain fields).
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct Candidate {
     /// Its region in the queried frame.
     pub mask: BinaryMask,
@@ -213,6 +313,24 @@ pub struct Candidate {
     pub label: String,
     /// The grounder's own identity for it, when it has one.
     pub object_id: Option<ObjectId>,
+}
+
+impl Candidate {
+    /// A candidate region with its score and the grounder's name for it.
+    pub fn new(mask: BinaryMask, score: f32, label: impl Into<String>) -> Self {
+        Candidate {
+            mask,
+            score,
+            label: label.into(),
+            object_id: None,
+        }
+    }
+
+    /// With the grounder's own identity for it.
+    pub fn with_object_id(mut self, id: impl Into<ObjectId>) -> Self {
+        self.object_id = Some(id.into());
+        self
+    }
 }
 
 /// Grounds text (and optional point prompts) into instance masks.
@@ -291,8 +409,10 @@ pub trait Tracker: Send + Sync {
 // ---------------------------------------------------------------------------------------------
 // Vision-action policy
 
-/// What the policy sees: `(I_t, q_t, M_{k,t})` and the arm it drives.
+/// What the policy sees: `(I_t, q_t, M_{k,t})` and the arm it drives. Built by the engine (and
+/// by tests with [`PolicyInput::new`]); it may gain fields.
 #[derive(Debug, Clone, Copy)]
+#[non_exhaustive]
 pub struct PolicyInput<'a> {
     /// The current frame `I_t`.
     pub frame: &'a Frame,
@@ -305,6 +425,30 @@ pub struct PolicyInput<'a> {
     /// How many actions of the previous chunk were executed (receding horizon: the engine runs
     /// only a prefix of each chunk); 0 on the first call of a primitive.
     pub executed: usize,
+}
+
+impl<'a> PolicyInput<'a> {
+    /// The first call of a primitive (`executed` 0).
+    pub fn new(
+        frame: &'a Frame,
+        joints: &'a JointState,
+        mask: &'a GoalMask,
+        arm: &'a ArmInfo,
+    ) -> Self {
+        PolicyInput {
+            frame,
+            joints,
+            mask,
+            arm,
+            executed: 0,
+        }
+    }
+
+    /// After `n` actions of the previous chunk ran.
+    pub fn with_executed(mut self, n: usize) -> Self {
+        self.executed = n;
+        self
+    }
 }
 
 /// The task-agnostic vision-action policy `π_VA(I_t, q_t, M_{k,t}) → a_{t:t+K-1}`.
@@ -334,8 +478,9 @@ pub trait VaPolicy: Send + Sync {
 // ---------------------------------------------------------------------------------------------
 // Arm
 
-/// An arm's joints, limits and pacing.
+/// An arm's joints, limits and pacing: build it with [`ArmInfo::new`] (it may gain fields).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct ArmInfo {
     /// The config `kind`.
     pub kind: String,
@@ -347,6 +492,26 @@ pub struct ArmInfo {
     pub control_period: Duration,
     /// Paced by the real world (hardware); false for a lock-step simulator.
     pub realtime: bool,
+}
+
+impl ArmInfo {
+    /// An arm of `kind` with these joints, a gripper, paced by `control_period`; `realtime` for
+    /// hardware, false for a lock-step simulator.
+    pub fn new(
+        kind: impl Into<String>,
+        joints: Vec<JointLimits>,
+        has_gripper: bool,
+        control_period: Duration,
+        realtime: bool,
+    ) -> Self {
+        ArmInfo {
+            kind: kind.into(),
+            joints,
+            has_gripper,
+            control_period,
+            realtime,
+        }
+    }
 }
 
 /// A robot arm under position control.

@@ -466,10 +466,8 @@ async fn nothing_to_move_is_a_success_said_plainly_and_no_message_is_an_abort() 
     let world = FakeWorld::number_cubes();
     let arm = RecordingArm::new(Some(world.clone()));
     let record = arm.record();
-    let nothing = ace_core::Plan {
-        steps: Vec::new(),
-        message: Some("nothing to move: no cube on the table is greater than 9".into()),
-    };
+    let nothing = ace_core::Plan::new(Vec::new())
+        .with_message("nothing to move: no cube on the table is greater than 9");
     let stack = fake_stack(
         &world,
         ScriptedPlanner::new(nothing),

@@ -25,13 +25,13 @@ impl MujocoArm {
 #[async_trait]
 impl Arm for MujocoArm {
     fn info(&self) -> ArmInfo {
-        ArmInfo {
-            kind: "mujoco".into(),
-            joints: self.world.joint_limits(),
-            has_gripper: true,
-            control_period: self.world.control_period(),
-            realtime: false,
-        }
+        ArmInfo::new(
+            "mujoco",
+            self.world.joint_limits(),
+            true,
+            self.world.control_period(),
+            false,
+        )
     }
 
     async fn connect(&mut self) -> Result<()> {

@@ -448,11 +448,10 @@ fn candidates(d: &Decoded, query: &GroundQuery, frame_size: (u32, u32)) -> Vec<C
     found.sort_by(|a, b| b.2.total_cmp(&a.2));
     found
         .into_iter()
-        .map(|(_, mask, score)| Candidate {
-            mask,
-            score,
-            label: label.clone(),
-            object_id: query.object_id.clone(),
+        .map(|(_, mask, score)| {
+            let mut c = Candidate::new(mask, score, label.clone());
+            c.object_id = query.object_id.clone();
+            c
         })
         .collect()
 }
@@ -535,11 +534,9 @@ mod tests {
             iou: vec![0.5, 0.99, 1.7],
             placement: Placement::new((4, 4), (4, 4), Resize::Stretch),
         };
-        let q = GroundQuery {
-            points: vec![PixelPoint::new(1.0, 1.0)],
-            object_id: Some("cube_3".into()),
-            ..Default::default()
-        };
+        let q = GroundQuery::new("", ace_core::TargetKind::Object)
+            .with_points(vec![PixelPoint::new(1.0, 1.0)])
+            .with_object_id("cube_3");
         let c = candidates(&d, &q, (4, 4));
         assert_eq!(c.len(), 2);
         assert_eq!((c[0].score, c[0].mask.area()), (1.0, 4));

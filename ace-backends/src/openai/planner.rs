@@ -239,17 +239,11 @@ impl OpenAiPlanner {
                         messages.push(Message::user(prompt::NO_CALL_NOTE));
                         continue;
                     }
-                    return Ok(Plan {
-                        steps,
-                        message: Some(turn.text).filter(|t| !t.is_empty()),
-                    });
+                    return Ok(plan_with(steps, turn.text));
                 }
             }
             if goal == Goal::Revise(ReplanScope::Local) && !steps.is_empty() {
-                return Ok(Plan {
-                    steps,
-                    message: Some(turn.text).filter(|t| !t.is_empty()),
-                });
+                return Ok(plan_with(steps, turn.text));
             }
         }
         if steps.is_empty() {
@@ -269,10 +263,7 @@ impl OpenAiPlanner {
             max_turns = self.cfg.max_turns,
             "the planner model was still calling tools at `max_turns`; taking the plan as it stands"
         );
-        Ok(Plan {
-            steps,
-            message: None,
-        })
+        Ok(Plan::new(steps))
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -585,4 +576,14 @@ pub fn names_only_known_objects(plan: &Plan, objects: &[ObjectRecord]) -> bool {
                 _ => true,
             }
     })
+}
+
+/// A plan with the model's text as its message, when it said anything.
+fn plan_with(steps: Vec<SubGoal>, text: String) -> Plan {
+    let plan = Plan::new(steps);
+    if text.is_empty() {
+        plan
+    } else {
+        plan.with_message(text)
+    }
 }

@@ -425,23 +425,19 @@ fn object(id: &str, name: &str, value: &str, kind: &str, x: f32, zone: &str) -> 
 
 /// Four cubes and three slots; the instruction asks for an equation.
 pub fn scene() -> PlanRequest {
-    PlanRequest {
-        instruction: "make an equation that equals 3".into(),
-        objects: vec![
+    PlanRequest::new("make an equation that equals 3")
+        .with_objects(vec![
             object("cube_1", "1 cube", "1", "digit", 60.0, "tray"),
             object("cube_2", "2 cube", "2", "digit", 120.0, "tray"),
             object("cube_plus", "+ cube", "+", "operator", 180.0, "tray"),
             object("cube_3", "3 cube", "3", "digit", 240.0, "tray"),
-        ],
-        zones: vec![
+        ])
+        .with_zones(vec![
             "slot 1".into(),
             "slot 2".into(),
             "slot 3".into(),
             "tray".into(),
-        ],
-        dialogue: vec![],
-        frame: None,
-    }
+        ])
 }
 
 /// After `plan`, the first step's grasp missed: a global revision with the report.
@@ -457,13 +453,13 @@ pub fn failure_replan(plan: &Plan) -> ReplanRequest {
         ticks: 120,
         grounding_score: 0.9,
     };
-    ReplanRequest {
-        context: scene(),
+    ReplanRequest::new(
+        scene(),
         workflow,
-        delta: Delta::Outcome {
+        Delta::Outcome {
             report: report.clone(),
         },
-        scope: ReplanScope::Global,
-        history: vec![report],
-    }
+        ReplanScope::Global,
+    )
+    .with_history(vec![report])
 }

@@ -877,14 +877,11 @@ async fn replan_sends_reports_as_tool_messages_and_feedback_as_user_messages() {
 
 #[tokio::test]
 async fn a_global_revision_may_leave_nothing_to_do() {
-    let first = Plan {
-        steps: vec![
-            ace_skills::parse_call("PickPlace", GOOD, "s1", &scene().objects, &scene().zones)
-                .unwrap()
-                .goal,
-        ],
-        message: None,
-    };
+    let first = Plan::new(vec![
+        ace_skills::parse_call("PickPlace", GOOD, "s1", &scene().objects, &scene().zones)
+            .unwrap()
+            .goal,
+    ]);
     let server = ScriptedServer::start(vec![done_turn()]).await;
     let plan = planner(&server.base_url)
         .replan(&failure_replan(&first))

@@ -506,10 +506,7 @@ pub(crate) fn plan(
             spec.target
         ));
     }
-    Ok(Plan {
-        steps,
-        message: Some(message),
-    })
+    Ok(Plan::new(steps).with_message(message))
 }
 
 /// The equation parts the workflow places, with their roles: done ones and remaining ones.
@@ -750,10 +747,7 @@ pub(crate) fn replan(
                     _ => format!("Revised to {after} ({why})."),
                 }
             };
-            Ok(Plan {
-                steps,
-                message: Some(message),
-            })
+            Ok(Plan::new(steps).with_message(message))
         }
         Err(why_not) => {
             let user = matches!(
@@ -780,10 +774,7 @@ pub(crate) fn keep(req: &ReplanRequest, ids: &mut Ids, why: &str) -> Result<Plan
         g.id = ids.revise(&g.id);
         steps.push(g);
     }
-    Ok(Plan {
-        steps,
-        message: Some(format!("I kept the plan: {why}.")),
-    })
+    Ok(Plan::new(steps).with_message(format!("I kept the plan: {why}.")))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -922,8 +913,5 @@ fn replan_local(
              equation\" while the task runs and I will revise the remaining steps."
         ));
     }
-    Ok(Plan {
-        steps: vec![step],
-        message: Some(message),
-    })
+    Ok(Plan::new(vec![step]).with_message(message))
 }

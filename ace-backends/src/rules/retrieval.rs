@@ -777,10 +777,7 @@ pub(crate) fn plan(
         if named_missing {
             return Err(fail(why));
         }
-        return Ok(Plan {
-            message: Some(format!("nothing to move: {why}")),
-            steps: Vec::new(),
-        });
+        return Ok(Plan::new(Vec::new()).with_message(format!("nothing to move: {why}")));
     }
     let mut ids = Ids::default();
     let mut steps = Vec::new();
@@ -807,18 +804,12 @@ pub(crate) fn plan(
         steps.push(step(&mut ids, None, rules, cube, side, &z));
     }
     if steps.is_empty() {
-        return Ok(Plan {
-            message: Some(format!(
-                "nothing to move: {} already in place",
-                in_place.join(", ")
-            )),
-            steps: Vec::new(),
-        });
+        return Ok(Plan::new(Vec::new()).with_message(format!(
+            "nothing to move: {} already in place",
+            in_place.join(", ")
+        )));
     }
-    Ok(Plan {
-        message: Some(summary(rules, &hits, &z)),
-        steps,
-    })
+    Ok(Plan::new(steps).with_message(summary(rules, &hits, &z)))
 }
 
 fn summary(rules: &[Rule], hits: &[(usize, &Cube)], z: &Zones) -> String {
@@ -1074,8 +1065,5 @@ fn finish(
     for n in notes {
         message.push_str(&format!(" Note: {n}."));
     }
-    Ok(Plan {
-        steps,
-        message: Some(message),
-    })
+    Ok(Plan::new(steps).with_message(message))
 }

@@ -48,12 +48,9 @@ fn sim_zones() -> Vec<String> {
 }
 
 fn request(instruction: &str, objects: Vec<ObjectRecord>, zones: Vec<String>) -> PlanRequest {
-    PlanRequest {
-        instruction: instruction.into(),
-        objects,
-        zones,
-        ..Default::default()
-    }
+    PlanRequest::new(instruction)
+        .with_objects(objects)
+        .with_zones(zones)
 }
 
 fn block_on<T>(f: impl std::future::Future<Output = T>) -> T {
@@ -712,13 +709,13 @@ impl Task {
     }
 
     fn replan(&mut self, delta: Delta, scope: ReplanScope) -> ace_core::Result<Plan> {
-        let req = ReplanRequest {
-            context: request(&self.instruction, self.objects.clone(), zones()),
-            workflow: self.workflow.clone(),
+        let req = ReplanRequest::new(
+            request(&self.instruction, self.objects.clone(), zones()),
+            self.workflow.clone(),
             delta,
             scope,
-            history: self.history.clone(),
-        };
+        )
+        .with_history(self.history.clone());
         let p = block_on(planner().replan(&req))?;
         match scope {
             ReplanScope::Local => self.workflow.replace_active(p.steps.clone()),
@@ -1043,13 +1040,12 @@ fn retrieval_revisions() {
 
 #[test]
 fn unsupported_instruction_is_an_error_in_replan_too() {
-    let req = ReplanRequest {
-        context: request("dance", table(), zones()),
-        workflow: Workflow::default(),
-        delta: said("hi"),
-        scope: ReplanScope::Global,
-        history: Vec::new(),
-    };
+    let req = ReplanRequest::new(
+        request("dance", table(), zones()),
+        Workflow::default(),
+        said("hi"),
+        ReplanScope::Global,
+    );
     let e = block_on(planner().replan(&req)).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Unsupported);
 }

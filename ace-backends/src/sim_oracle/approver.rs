@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use ace_core::{
     Approver, BackendInfo, Capability, Correction, GroundQuery, MaskRole, PlaceSpec, Proposal,
-    Result, Verdict,
+    Result, TargetKind, Verdict,
 };
 use async_trait::async_trait;
 use serde::Deserialize;
@@ -82,11 +82,8 @@ impl Approver for OracleApprover {
     async fn review(&self, p: &Proposal) -> Result<Verdict> {
         let truth = self.world.truth().await?;
         let frame = &p.frame;
-        let q = GroundQuery {
-            text: p.step.pick.text.clone(),
-            object_id: p.step.pick.object_id.clone(),
-            ..Default::default()
-        };
+        let mut q = GroundQuery::new(p.step.pick.text.clone(), TargetKind::Object);
+        q.object_id = p.step.pick.object_id.clone();
         let intended = matching_objects(&truth, &q);
         let pick = p.mask.pick();
         // Pick: the region must cover the object the step means.

@@ -213,12 +213,7 @@ impl Grounder for SimOracleGrounder {
                 if n.zone_error_rate > 0.0 && self.rng.lock().unwrap().chance(n.zone_error_rate) {
                     m = m.translated(n.zone_shift_px, n.zone_shift_px / 2);
                 }
-                Ok(vec![Candidate {
-                    mask: m,
-                    score: 1.0,
-                    label: z.name.replace('_', " "),
-                    object_id: None,
-                }])
+                Ok(vec![Candidate::new(m, 1.0, z.name.replace('_', " "))])
             }
             TargetKind::Object => {
                 if self.cfg.noise.miss_rate > 0.0
@@ -246,12 +241,7 @@ impl Grounder for SimOracleGrounder {
                     if mask.area() < self.cfg.min_pixels {
                         continue;
                     }
-                    out.push(Candidate {
-                        mask: self.noisy(mask),
-                        score: 0.9,
-                        label: id.clone(),
-                        object_id: Some(id),
-                    });
+                    out.push(Candidate::new(self.noisy(mask), 0.9, id.clone()).with_object_id(id));
                 }
                 let wrong = self.cfg.noise.wrong_object_rate;
                 if !out.is_empty() && wrong > 0.0 && self.rng.lock().unwrap().chance(wrong) {
@@ -271,12 +261,7 @@ impl Grounder for SimOracleGrounder {
                         let (id, m) = others[i].clone();
                         out.insert(
                             0,
-                            Candidate {
-                                mask: self.noisy(m),
-                                score: 0.95,
-                                label: id.clone(),
-                                object_id: Some(id),
-                            },
+                            Candidate::new(self.noisy(m), 0.95, id.clone()).with_object_id(id),
                         );
                     }
                 }

@@ -59,13 +59,13 @@ impl So101Arm {
 
     /// An arm from a config and an already resolved calibration source. No I/O.
     pub fn new(cfg: So101Config, calibration: CalibrationSource) -> Result<Self> {
-        let info = ArmInfo {
-            kind: "so101".into(),
-            joints: info_limits(&cfg),
-            has_gripper: true,
-            control_period: Duration::from_millis(cfg.control_period_ms),
-            realtime: true,
-        };
+        let info = ArmInfo::new(
+            "so101",
+            info_limits(&cfg),
+            true,
+            Duration::from_millis(cfg.control_period_ms),
+            true,
+        );
         Ok(So101Arm {
             info,
             controller: std::sync::Mutex::new(Some(Controller::new(cfg, calibration)?)),

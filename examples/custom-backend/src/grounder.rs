@@ -338,12 +338,8 @@ impl Grounder for ColourCubesGrounder {
                 let blobs = self.blobs(frame, z.colour, tol);
                 // A zone is one patch: the largest blob (cubes on it are filled in as holes).
                 if let Some(b) = blobs.into_iter().next() {
-                    out.push(Candidate {
-                        score: 1.0 - 0.5 * (b.mean_distance / tol).clamp(0.0, 1.0),
-                        mask: b.mask,
-                        label: z.name.clone(),
-                        object_id: None,
-                    });
+                    let score = 1.0 - 0.5 * (b.mean_distance / tol).clamp(0.0, 1.0);
+                    out.push(Candidate::new(b.mask, score, z.name.clone()));
                 }
             }
             TargetKind::Object => {
@@ -351,15 +347,16 @@ impl Grounder for ColourCubesGrounder {
                     let blobs = self.blobs(frame, cube.colour, self.cfg.tolerance);
                     let largest = blobs.first().map(|b| b.mask.area()).unwrap_or(0);
                     for b in blobs {
-                        out.push(Candidate {
-                            score: self.score(&b, largest, self.cfg.tolerance),
-                            mask: b.mask,
-                            label: format!("{} cube", cube.value),
-                            object_id: Some(cube.id.clone()),
-                        });
+                        let score = self.score(&b, largest, self.cfg.tolerance);
+                        out.push(
+                            Candidate::new(b.mask, score, format!("{} cube", cube.value))
+                                .with_object_id(cube.id.clone()),
+                        );
                     }
                 }
             }
+            // A kind of target a newer ace-core may add: nothing this grounder can find.
+            _ => {}
         }
         // A click on a candidate puts it first.
         if let Some(p) = q.points.first() {

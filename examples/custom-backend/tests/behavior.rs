@@ -66,10 +66,7 @@ async fn colour_grounder_fills_the_glyph_and_finds_zones() {
     let c = g
         .segment(
             &frame,
-            &GroundQuery {
-                text: "cube_2".into(),
-                ..Default::default()
-            },
+            &GroundQuery::new("cube_2", ace_core::TargetKind::Object),
         )
         .await
         .unwrap();
@@ -79,11 +76,7 @@ async fn colour_grounder_fills_the_glyph_and_finds_zones() {
     let z = g
         .segment(
             &frame,
-            &GroundQuery {
-                text: "the left area".into(),
-                target: TargetKind::Zone,
-                ..Default::default()
-            },
+            &GroundQuery::new("the left area", TargetKind::Zone),
         )
         .await
         .unwrap();
@@ -121,21 +114,14 @@ async fn reach_ik_passes_the_policy_suite_on_a_mujoco_frame() {
     let pick = grounder
         .segment(
             &frame,
-            &GroundQuery {
-                text: "the 2 cube".into(),
-                ..Default::default()
-            },
+            &GroundQuery::new("the 2 cube", ace_core::TargetKind::Object),
         )
         .await
         .unwrap();
     let place = grounder
         .segment(
             &frame,
-            &GroundQuery {
-                text: "left area".into(),
-                target: TargetKind::Zone,
-                ..Default::default()
-            },
+            &GroundQuery::new("left area", TargetKind::Zone),
         )
         .await
         .unwrap();
@@ -153,13 +139,7 @@ async fn reach_ik_passes_the_policy_suite_on_a_mujoco_frame() {
     let mask = GoalMask::from_regions(&pick[0].mask, &footprint).unwrap();
     let joints = arm.observe().await.unwrap();
     let info = arm.info();
-    let input = PolicyInput {
-        frame: &frame,
-        joints: &joints,
-        mask: &mask,
-        arm: &info,
-        executed: 0,
-    };
+    let input = PolicyInput::new(&frame, &joints, &mask, &info);
     let chunks = behavior::policy(policy.as_mut(), &input, 500).await;
     assert!(
         chunks.len() > 5,
