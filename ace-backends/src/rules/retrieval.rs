@@ -129,6 +129,16 @@ fn cmp_word(toks: &[Tok], i: usize) -> Option<(Cmp, usize)> {
     let w = toks.get(i)?;
     let next = toks.get(i + 1);
     let next_is = |x: &str| next.is_some_and(|t| t.is_word(x));
+    // "move them over to the left": a direction, not "more than".
+    if w.is_word("over")
+        && next.is_some_and(|t| {
+            ["to", "into", "onto", "there", "here"]
+                .iter()
+                .any(|x| t.is_word(x))
+        })
+    {
+        return None;
+    }
     Some(match w {
         Tok::Sym('<') => (Cmp::Lt, 1),
         Tok::Sym('>') => (Cmp::Gt, 1),
