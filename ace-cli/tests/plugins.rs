@@ -48,11 +48,12 @@ fn cargo_examples(args: &[&str]) {
     );
 }
 
-const PLUGINS: [&str; 5] = [
+const PLUGINS: [&str; 6] = [
     "ace-example-plugin",
     "ace-plugin-test-no-metadata",
     "ace-plugin-test-wrong-abi",
     "ace-plugin-test-wrong-version",
+    "ace-plugin-test-wrong-toolchain",
     "ace-plugin-test-panics",
 ];
 
@@ -156,7 +157,7 @@ fn ace_run_loads_the_example_plugin_and_uses_its_backends() {
 #[test]
 fn refusals_are_clear_errors_and_nothing_loads_half_way() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(String, &str); 5] = [
+    let cases: [(String, &str); 6] = [
         (
             lib("ace-plugin-test-no-metadata").display().to_string(),
             "not an ACE plugin: it exports no `ACE_PLUGIN_METADATA` symbol",
@@ -168,6 +169,11 @@ fn refusals_are_clear_errors_and_nothing_loads_half_way() {
         (
             lib("ace-plugin-test-wrong-version").display().to_string(),
             "ace-core 0.0.1-other (plugin) vs 0.1.0 (host)",
+        ),
+        // Same-toolchain only: the registration is Rust ABI behind the C symbol.
+        (
+            lib("ace-plugin-test-wrong-toolchain").display().to_string(),
+            "compiler `rustc 0.0.0-other (another toolchain)` (plugin)",
         ),
         (
             lib("ace-plugin-test-panics").display().to_string(),
