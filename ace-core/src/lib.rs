@@ -30,6 +30,20 @@ pub mod zone;
 #[cfg(feature = "testkit")]
 pub mod testkit;
 
+/// Crates whose types appear in ace-core's public API, re-exported so a lab pins one version
+/// through ace-core instead of matching it by hand: `ace_core::image::RgbImage` (frames),
+/// `ace_core::nalgebra` (camera poses, world points), `ace_core::toml::Table` (slot keys),
+/// `ace_core::async_trait` (the backend traits).
+pub use {async_trait, image, nalgebra, toml};
+
+/// The tokio types in ace-core's signatures: the event stream, spawned tasks and the engine's
+/// cancellation token.
+pub mod rt {
+    pub use tokio::sync::broadcast;
+    pub use tokio::task::JoinHandle;
+    pub use tokio_util::sync::CancellationToken;
+}
+
 pub use config::{EngineConfig, Secret, Slot, SlotConfig, StackConfig, SyncMode};
 pub use engine::{Engine, EngineHandle, Event, EventKind, RunSummary};
 pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Recovery, Result};
