@@ -244,7 +244,7 @@ fn plugins_list_shows_kinds_or_why_refused() {
         out.contains("[grounder] colour-cubes") && out.contains("[policy] reach-ik"),
         "{out}"
     );
-    assert_eq!(out.matches("  refused  ").count(), 5, "{out}");
+    assert_eq!(out.matches("  refused  ").count(), 6, "{out}");
 }
 
 #[test]
