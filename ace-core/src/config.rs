@@ -167,6 +167,10 @@ pub struct EngineConfig {
     /// Times one step may be found undone by a later observation and run again before the
     /// task aborts.
     pub max_reopens: u32,
+    /// Independent groundings of a zone that vote on whether an object stands in it; more
+    /// than half must say yes (a grounder that errs now and then rarely errs the same way in
+    /// most of them; for a deterministic grounder the extra calls change nothing). Odd.
+    pub zone_checks: u32,
     /// Pacing of perception and control.
     pub sync: SyncMode,
     /// Dialogue turns kept for the planner.
@@ -192,6 +196,7 @@ impl Default for EngineConfig {
             track_every: 1,
             lost_frames: 10,
             max_reopens: 2,
+            zone_checks: 3,
             sync: SyncMode::Auto,
             dialogue_turns: 20,
             planner_timeout_s: 120.0,
@@ -222,6 +227,12 @@ impl EngineConfig {
         }
         if self.track_every == 0 {
             return bad("track_every", "expected at least 1");
+        }
+        if !(1..=9).contains(&self.zone_checks) || self.zone_checks % 2 == 0 {
+            return bad(
+                "zone_checks",
+                "expected an odd number of groundings, 1 to 9",
+            );
         }
         if self.max_review_rounds == 0 {
             return bad("max_review_rounds", "expected at least 1");

@@ -120,7 +120,8 @@ impl Run {
     }
 
     /// Whether the object stands in the zone `name` as grounded on `frame` (its
-    /// [`standing_point`](place::standing_point)); `None` without a zone.
+    /// [`standing_point`](place::standing_point)) by the majority of `zone_checks` independent
+    /// groundings; `None` without a zone.
     pub(super) async fn in_zone(
         &self,
         zone: Option<&str>,
@@ -130,17 +131,18 @@ impl Run {
         let Some(name) = zone else {
             return Ok(None);
         };
-        let q = GroundQuery {
-            text: name.to_string(),
-            target: TargetKind::Zone,
-            ..Default::default()
-        };
-        let zone = choose(self.segment(frame, q).await?, None, None);
-        let Some(zone) = zone else {
+        let Some(stands) = place::standing_point(region, frame) else {
             return Ok(Some(false));
         };
-        Ok(Some(
-            place::standing_point(region, frame).is_some_and(|p| place::stands_in(&zone.mask, p)),
-        ))
+        let n = self.parts.config.zone_checks.max(1);
+        let (mut yes, mut no) = (0, 0);
+        while yes * 2 <= n && no * 2 < n {
+            let q = GroundQuery::new(name, TargetKind::Zone);
+            match choose(self.segment(frame, q).await?, None, None) {
+                Some(zone) if place::stands_in(&zone.mask, stands) => yes += 1,
+                _ => no += 1,
+            }
+        }
+        Ok(Some(yes * 2 > n))
     }
 }
