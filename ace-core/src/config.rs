@@ -228,7 +228,7 @@ impl EngineConfig {
         if self.track_every == 0 {
             return bad("track_every", "expected at least 1");
         }
-        if !(1..=9).contains(&self.zone_checks) || self.zone_checks % 2 == 0 {
+        if !(1..=9).contains(&self.zone_checks) || self.zone_checks.is_multiple_of(2) {
             return bad(
                 "zone_checks",
                 "expected an odd number of groundings, 1 to 9",

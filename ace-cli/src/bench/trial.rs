@@ -135,7 +135,7 @@ fn standing_pixel(
         (Some(pick), Some([x, y, h])) => {
             let (centre, base) = (project(x, y, h)?, project(x, y, 0.0)?);
             // Still where it started: the approved region is on the object's start.
-            (centre.distance(&pick) <= 3.0).then(|| (base.x - pick.x, base.y - pick.y))
+            (centre.distance(&pick) <= 3.0).then_some((base.x - pick.x, base.y - pick.y))
         }
         _ => None,
     };
