@@ -131,11 +131,9 @@ fn cmp_word(toks: &[Tok], i: usize) -> Option<(Cmp, usize)> {
     let next_is = |x: &str| next.is_some_and(|t| t.is_word(x));
     // "move them over to the left": a direction, not "more than".
     if w.is_word("over")
-        && next.is_some_and(|t| {
-            ["to", "into", "onto", "there", "here"]
-                .iter()
-                .any(|x| t.is_word(x))
-        })
+        && ["to", "into", "onto", "there", "here"]
+            .into_iter()
+            .any(next_is)
     {
         return None;
     }

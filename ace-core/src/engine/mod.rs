@@ -511,7 +511,7 @@ impl Run {
         }
         let t = Instant::now();
         let objects = self.parts.grounder.survey(frame).await?;
-        let zones = objects.iter().filter(|o| is_zone(o)).count();
+        let zones = objects.iter().filter(|o| o.is_zone()).count();
         for object in objects {
             self.commit(Record::ObjectUpserted { object }).await?;
         }
@@ -527,8 +527,12 @@ impl Run {
     }
 
     fn plan_request(&self, frame: Option<Arc<crate::frame::Frame>>) -> PlanRequest {
-        let (zones, objects): (Vec<_>, Vec<_>) =
-            self.mem.objects.values().cloned().partition(is_zone);
+        let (zones, objects): (Vec<_>, Vec<_>) = self
+            .mem
+            .objects
+            .values()
+            .cloned()
+            .partition(|o| o.is_zone());
         PlanRequest {
             instruction: self.mem.live.instruction.clone(),
             objects,
@@ -820,8 +824,4 @@ impl Run {
             SyncMode::Auto => !self.parts.arm_info.realtime,
         }
     }
-}
-
-fn is_zone(o: &crate::memory::ObjectRecord) -> bool {
-    o.is_zone()
 }

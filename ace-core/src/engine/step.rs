@@ -324,8 +324,9 @@ impl Run {
                     .filter_map(|o| o.last_mask.clone())
                     .filter(|m| m.size() == pick.size())
                     .collect();
-                let offset = place::standing_offset(pick, frame)
-                    .unwrap_or_else(|| PixelPoint::new(0.0, place::base_offset(pick)));
+                // `None` only for an empty pick region, which the search refuses.
+                let offset =
+                    place::standing_offset(pick, frame).unwrap_or(PixelPoint::new(0.0, 0.0));
                 place::free_spot_in_zone(&zone.mask, pick, offset, &occupied)
             }
             PlaceSpec::Relative {
