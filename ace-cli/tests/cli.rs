@@ -239,6 +239,12 @@ fn check_refuses_what_run_would_refuse() {
             "cubes = [\"1\", \"12\"]".into(),
             "unknown cube `12`",
         ),
+        (
+            "unreachable",
+            "cubes = [\"1\", \"2\", \"3\", \"4\", \"5\", \"6\", \"+\", \"-\"]",
+            "place = [{ cube = \"7\", xy = [0.1, -0.30] }]".into(),
+            "layout.place[0]: cube `7` at [0.100, -0.300] is out of the arm's top-down reach",
+        ),
         ("width", "width = 320", "width = 0".into(), "width"),
         (
             "period",

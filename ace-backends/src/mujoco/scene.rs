@@ -79,6 +79,23 @@ pub struct LayoutConfig {
     pub min_spacing: f64,
     /// Keep cubes out of the zones (assembly strip, left and right areas).
     pub avoid_zones: bool,
+    /// Explicit start poses (`[[arm.layout.place]]`); when given they are the layout, every
+    /// episode alike, and `cubes` / `count` must be left at their defaults. Each is checked like
+    /// a drawn spot (reach, zones, spacing), so an impossible scene fails before anything moves.
+    pub place: Vec<CubePlacement>,
+}
+
+/// One explicit start pose of `[[arm.layout.place]]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CubePlacement {
+    /// Which cube: its symbol (`"7"`, `"+"`) or id (`"cube_7"`).
+    pub cube: String,
+    /// Centre x, y on the table, metres (world frame; the shoulder axis is at x = 0.0388).
+    pub xy: [f64; 2],
+    /// Rotation about z, degrees (default 0).
+    #[serde(default)]
+    pub yaw_deg: f64,
 }
 
 impl Default for LayoutConfig {
@@ -92,6 +109,7 @@ impl Default for LayoutConfig {
             max_azimuth_deg: 75.0,
             min_spacing: 0.042,
             avoid_zones: true,
+            place: Vec::new(),
         }
     }
 }
@@ -125,42 +143,121 @@ const APPROACH_M: f64 = 0.06;
 /// this (a quarter of `mask-ik`'s 20 mm refusal limit), metres.
 const MAX_REACH_ERROR_M: f64 = 0.005;
 
-/// Places the episode's cubes: no overlaps, all reachable, seeded.
-pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
+/// The catalogue's cube named by a symbol or id, or an error naming the key and what is known.
+fn find_cube(name: &str, key: &str) -> Result<CubeSpec> {
     let all = catalogue();
-    let mut chosen: Vec<CubeSpec> = if cfg.cubes.is_empty() {
-        all
-    } else {
-        let mut v = Vec::new();
-        for s in &cfg.cubes {
-            let spec = all
-                .iter()
-                .find(|c| &c.symbol == s || c.id == *s || c.id == format!("cube_{s}"));
-            match spec {
-                Some(c) => v.push(c.clone()),
-                None => {
-                    return Err(Error::config(format!(
-                        "[arm] layout.cubes: unknown cube `{s}`; known: {}",
-                        catalogue()
-                            .iter()
-                            .map(|c| c.symbol.clone())
-                            .collect::<Vec<_>>()
-                            .join(" ")
-                    )));
-                }
-            }
+    all.iter()
+        .find(|c| c.symbol == name || c.id == name || c.id == format!("cube_{name}"))
+        .cloned()
+        .ok_or_else(|| {
+            Error::config(format!(
+                "[arm] {key}: unknown cube `{name}`; known: {}",
+                all.iter()
+                    .map(|c| c.symbol.clone())
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            ))
+        })
+}
+
+// Clear of the zones by a cube's width (was ¾ of one): the open jaws reach past a cube placed
+// in a zone and knocked cubes waiting next to it. The full jaw span (35 mm) leaves no room for
+// seven cubes in the reachable annulus.
+const ZONE_MARGIN_M: f64 = CUBE_SIZE;
+
+/// Why a start spot cannot be used, or `None` when it can: inside (or too near) a zone, too
+/// near a cube already placed, or where the arm cannot pick it top-down with margin to the
+/// policy's limit (the wrist roll the yaw asks for hardly changes the reach).
+fn spot_fault(cfg: &LayoutConfig, xy: [f64; 2], placed: &[PlacedCube]) -> Option<String> {
+    if cfg.avoid_zones
+        && KEEP_OUT.iter().any(|&(cx, cy, hx, hy)| {
+            (xy[0] - cx).abs() < hx + ZONE_MARGIN_M && (xy[1] - cy).abs() < hy + ZONE_MARGIN_M
+        })
+    {
+        return Some(format!(
+            "inside a zone or within {ZONE_MARGIN_M} m of one (avoid_zones = true)"
+        ));
+    }
+    if let Some(p) = placed
+        .iter()
+        .find(|p| ((p.xy[0] - xy[0]).powi(2) + (p.xy[1] - xy[1]).powi(2)).sqrt() < cfg.min_spacing)
+    {
+        return Some(format!(
+            "closer than min_spacing ({} m) to {}",
+            cfg.min_spacing, p.spec.id
+        ));
+    }
+    let centre = nalgebra::Point3::new(xy[0], xy[1], CUBE_SIZE / 2.0);
+    let miss = crate::kinematics::top_down_reach_error(centre, 0.0, APPROACH_M);
+    if miss > MAX_REACH_ERROR_M {
+        let r = ((xy[0] - SHOULDER_X).powi(2) + xy[1].powi(2)).sqrt();
+        return Some(format!(
+            "out of the arm's top-down reach ({r:.3} m from the shoulder axis; the grasp misses by {:.0} mm, at most {:.0} mm allowed)",
+            miss * 1000.0,
+            MAX_REACH_ERROR_M * 1000.0
+        ));
+    }
+    None
+}
+
+/// The explicit layout of `[[arm.layout.place]]`, every spot checked.
+fn explicit_layout(cfg: &LayoutConfig) -> Result<Vec<PlacedCube>> {
+    let defaults = LayoutConfig::default();
+    if cfg.cubes != defaults.cubes || cfg.count != 0 {
+        return Err(Error::config(
+            "[arm] layout: `place` lists the cubes itself; leave `cubes` and `count` out when it is given",
+        ));
+    }
+    let mut placed: Vec<PlacedCube> = Vec::new();
+    for (i, p) in cfg.place.iter().enumerate() {
+        let key = format!("layout.place[{i}]");
+        let spec = find_cube(&p.cube, &format!("{key}.cube"))?;
+        if placed.iter().any(|q| q.spec.id == spec.id) {
+            return Err(Error::config(format!(
+                "[arm] {key}: cube `{}` is placed twice (the scene has one of each)",
+                p.cube
+            )));
         }
-        v
+        if !(p.xy.iter().all(|v| v.is_finite()) && p.yaw_deg.is_finite()) {
+            return Err(Error::config(format!(
+                "[arm] {key}: expected finite xy metres and yaw_deg, found {:?} and {}",
+                p.xy, p.yaw_deg
+            )));
+        }
+        if let Some(why) = spot_fault(cfg, p.xy, &placed) {
+            return Err(Error::config(format!(
+                "[arm] {key}: cube `{}` at [{:.3}, {:.3}] is {why}",
+                p.cube, p.xy[0], p.xy[1]
+            )));
+        }
+        placed.push(PlacedCube {
+            spec,
+            xy: p.xy,
+            yaw: p.yaw_deg.to_radians(),
+        });
+    }
+    Ok(placed)
+}
+
+/// Places the episode's cubes: no overlaps, all reachable, seeded — or the explicit
+/// `place` list, checked the same way.
+pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
+    if !cfg.place.is_empty() {
+        return explicit_layout(cfg);
+    }
+    let mut chosen: Vec<CubeSpec> = if cfg.cubes.is_empty() {
+        catalogue()
+    } else {
+        cfg.cubes
+            .iter()
+            .map(|s| find_cube(s, "layout.cubes"))
+            .collect::<Result<_>>()?
     };
     let mut rng = SeededRng::new(seed);
     if cfg.count > 0 && cfg.count < chosen.len() {
         rng.shuffle(&mut chosen);
         chosen.truncate(cfg.count);
     }
-    // Clear of the zones by a cube's width (was ¾ of one): the open jaws reach past a cube
-    // placed in a zone and knocked cubes waiting next to it. The full jaw span (35 mm) leaves no
-    // room for seven cubes in the reachable annulus.
-    let margin = CUBE_SIZE;
     let mut placed: Vec<PlacedCube> = Vec::new();
     for spec in chosen {
         let mut ok = None;
@@ -172,27 +269,10 @@ pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
                 .range(-cfg.max_azimuth_deg, cfg.max_azimuth_deg)
                 .to_radians();
             let xy = [SHOULDER_X + r * az.cos(), r * az.sin()];
-            if cfg.avoid_zones
-                && KEEP_OUT.iter().any(|&(cx, cy, hx, hy)| {
-                    (xy[0] - cx).abs() < hx + margin && (xy[1] - cy).abs() < hy + margin
-                })
-            {
-                continue;
+            if spot_fault(cfg, xy, &placed).is_none() {
+                ok = Some(xy);
+                break;
             }
-            if placed.iter().any(|p| {
-                ((p.xy[0] - xy[0]).powi(2) + (p.xy[1] - xy[1]).powi(2)).sqrt() < cfg.min_spacing
-            }) {
-                continue;
-            }
-            // Only where the arm can pick it top-down, with margin to the policy's limit (the
-            // wrist roll the yaw asks for hardly changes the reach; checked at yaw 0).
-            let centre = nalgebra::Point3::new(xy[0], xy[1], CUBE_SIZE / 2.0);
-            if crate::kinematics::top_down_reach_error(centre, 0.0, APPROACH_M) > MAX_REACH_ERROR_M
-            {
-                continue;
-            }
-            ok = Some(xy);
-            break;
         }
         let xy = ok.ok_or_else(|| {
             Error::config(format!(
@@ -371,6 +451,66 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("unknown cube `12`")
+        );
+    }
+}
+
+#[cfg(test)]
+mod explicit {
+    use super::*;
+
+    fn with(place: &[(&str, [f64; 2])]) -> LayoutConfig {
+        LayoutConfig {
+            place: place
+                .iter()
+                .map(|&(cube, xy)| CubePlacement {
+                    cube: cube.into(),
+                    xy,
+                    yaw_deg: 10.0,
+                })
+                .collect(),
+            ..LayoutConfig::default()
+        }
+    }
+
+    #[test]
+    fn explicit_places_are_the_layout_for_every_seed() {
+        let cfg = with(&[("3", [0.168, 0.016]), ("+", [0.151, -0.045])]);
+        let a = layout(&cfg, 1).unwrap();
+        assert_eq!(a, layout(&cfg, 99).unwrap());
+        assert_eq!(a.len(), 2);
+        assert_eq!(a[0].spec.id, "cube_3");
+        assert_eq!(a[1].xy, [0.151, -0.045]);
+        assert!((a[1].yaw - 10f64.to_radians()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn impossible_explicit_places_are_refused_with_the_reason() {
+        let err = |place: &[(&str, [f64; 2])]| layout(&with(place), 0).unwrap_err().to_string();
+        // The case: a pick at y = −0.244, out of reach.
+        let e = err(&[("7", [0.1, -0.30])]);
+        assert!(e.contains("layout.place[0]") && e.contains("reach"), "{e}");
+        let e = err(&[("7", [0.168, 0.016]), ("8", [0.16, 0.035])]);
+        assert!(
+            e.contains("layout.place[1]") && e.contains("min_spacing") && e.contains("cube_7"),
+            "{e}"
+        );
+        let e = err(&[("7", [0.22, 0.0])]);
+        assert!(e.contains("zone"), "{e}");
+        let e = err(&[("7", [0.168, 0.016]), ("cube_7", [0.151, -0.045])]);
+        assert!(e.contains("twice"), "{e}");
+        let e = err(&[("12", [0.168, 0.016])]);
+        assert!(
+            e.contains("layout.place[0].cube") && e.contains("unknown cube"),
+            "{e}"
+        );
+        let mut both = with(&[("7", [0.168, 0.016])]);
+        both.count = 3;
+        assert!(
+            layout(&both, 0)
+                .unwrap_err()
+                .to_string()
+                .contains("leave `cubes`")
         );
     }
 }
