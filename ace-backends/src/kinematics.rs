@@ -3,8 +3,11 @@
 //!
 //! The chain (body offsets and orientations, joint axes, ranges) is the official SO-101
 //! description's (TheRobotStudio/SO-ARM100, `so101_new_calib`), the same values the project's
-//! MJCF uses; the tool point is the `grasp_center` between the jaw pads. Used by the `mask-ik`
-//! policy (which must not peek into the simulator) and by the real arm's workspace check.
+//! MJCF uses. It is the one model of the arm: the `mask-ik` policy (which must not peek into
+//! the simulator) solves its IK on it, the layout generator checks reach with it, and the real
+//! arm's workspace check (`so101::workspace`) bounds its wrist and jaw tip with it. Points on
+//! the gripper are named [`ToolFrame`]s; tests check the chain against MuJoCo's sites of the
+//! same names (`mujoco::world`) and against the description's published gripperframe.
 
 use std::f64::consts::FRAC_1_SQRT_2;
 
@@ -50,6 +53,37 @@ pub const SHOULDER_X: f64 = 0.0388353;
 /// The grasp point between the pads, in the gripper (wrist_roll) frame.
 pub const GRASP_CENTER: [f64; 3] = [0.0046, 0.0, -0.095];
 
+/// The official description's `gripperframe` (the fixed jaw's tip), in the gripper frame.
+pub const JAW_TIP: [f64; 3] = [-0.0079, -0.000218121, -0.0981274];
+
+/// A named point on the gripper, each a site of the same name in the MJCF.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ToolFrame {
+    /// `grasp_center`: the centre of a 25 mm cube held between the pads, where IK aims.
+    GraspCenter,
+    /// `gripperframe`: the fixed jaw's tip, the lowest point of the gripper pointing down,
+    /// which the workspace check keeps above the table.
+    JawTip,
+}
+
+impl ToolFrame {
+    /// The point in the gripper (wrist_roll) frame.
+    pub fn in_gripper(self) -> Point3<f64> {
+        Point3::from(match self {
+            ToolFrame::GraspCenter => GRASP_CENTER,
+            ToolFrame::JawTip => JAW_TIP,
+        })
+    }
+
+    /// The site's name in the MJCF.
+    pub fn site(self) -> &'static str {
+        match self {
+            ToolFrame::GraspCenter => "grasp_center",
+            ToolFrame::JawTip => "gripperframe",
+        }
+    }
+}
+
 /// Joint names in command order, as LeRobot names the SO-101's motors 1–5.
 pub const JOINT_NAMES: [&str; ARM_JOINTS] = [
     "shoulder_pan",
@@ -89,7 +123,27 @@ pub fn gripper_pose(q: &[f64; ARM_JOINTS]) -> Isometry3<f64> {
 
 /// The grasp point in the base frame.
 pub fn grasp_point(q: &[f64; ARM_JOINTS]) -> Point3<f64> {
-    gripper_pose(q) * Point3::from(GRASP_CENTER)
+    tool_point(q, ToolFrame::GraspCenter)
+}
+
+/// A named point of the gripper in the base frame.
+pub fn tool_point(q: &[f64; ARM_JOINTS], frame: ToolFrame) -> Point3<f64> {
+    gripper_pose(q) * frame.in_gripper()
+}
+
+/// The wrist_flex axis' origin (the wrist link's frame) in the base frame.
+pub fn wrist_point(q: &[f64; ARM_JOINTS]) -> Point3<f64> {
+    let mut t = Isometry3::identity();
+    for (l, &qi) in LINKS.iter().zip(q).take(4) {
+        t = t * link_pose(l) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), qi);
+    }
+    Point3::from(t.translation.vector)
+}
+
+/// Horizontal distance of a point from the shoulder_pan axis (which stands 3.9 cm in front of
+/// the base frame's origin).
+pub fn pan_radius(p: &Point3<f64>) -> f64 {
+    (p.x - LINKS[0].pos[0]).hypot(p.y - LINKS[0].pos[1])
 }
 
 /// What the inverse kinematics aims for.
@@ -299,11 +353,69 @@ mod tests {
     #[test]
     fn zero_pose_matches_the_official_gripperframe() {
         // The official gripperframe site at q = 0 sits at (0.391, 0, 0.226).
-        let site = gripper_pose(&[0.0; 5]) * Point3::new(-0.0079, -0.000218121, -0.0981274);
+        let site = tool_point(&[0.0; 5], ToolFrame::JawTip);
         assert!(
             (site - Point3::new(0.3914, 0.0, 0.2265)).norm() < 2e-3,
             "{site}"
         );
+    }
+
+    /// The description's joint origins as its URDF writes them (xyz, then roll-pitch-yaw, then
+    /// a turn about local z), with its rounded π: the quaternions of [`LINKS`] are their
+    /// conversion, and the chain must agree with the file everywhere, not just at zero.
+    #[test]
+    #[allow(clippy::approx_constant)]
+    fn the_chain_is_the_descriptions_urdf() {
+        let origins: [([f64; 3], [f64; 3]); 5] = [
+            (
+                [0.0388353, -8.97657e-9, 0.0624],
+                [3.14159, 4.18253e-17, -3.14159],
+            ),
+            ([-0.0303992, -0.0182778, -0.0542], [-1.5708, -1.5708, 0.0]),
+            (
+                [-0.11257, -0.028, 1.73763e-16],
+                [-3.63608e-16, 8.74301e-16, 1.5708],
+            ),
+            (
+                [-0.1349, 0.0052, 3.62355e-17],
+                [4.02456e-15, 8.67362e-16, -1.5708],
+            ),
+            ([5.55112e-17, -0.0611, 0.0181], [1.5708, 0.0486795, 3.14159]),
+        ];
+        let urdf = |q: &[f64; 5]| {
+            let mut t = Isometry3::identity();
+            for ((xyz, rpy), &qi) in origins.iter().zip(q) {
+                t =
+                    t * Isometry3::from_parts(
+                        Translation3::new(xyz[0], xyz[1], xyz[2]),
+                        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+                    ) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), qi);
+            }
+            t
+        };
+        let mut rng = crate::rng::SeededRng::new(7);
+        for _ in 0..200 {
+            let q: [f64; 5] =
+                std::array::from_fn(|i| rng.range(JOINT_RANGES[i].0, JOINT_RANGES[i].1));
+            for frame in [ToolFrame::GraspCenter, ToolFrame::JawTip] {
+                let d = (urdf(&q) * frame.in_gripper() - tool_point(&q, frame)).norm();
+                assert!(d < 2e-5, "{frame:?} at {q:?}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn pan_turns_about_the_shoulder_axis() {
+        let a = tool_point(&[0.0; 5], ToolFrame::JawTip);
+        let b = tool_point(
+            &[std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0],
+            ToolFrame::JawTip,
+        );
+        assert!((pan_radius(&a) - pan_radius(&b)).abs() < 1e-9);
+        assert!((a.z - b.z).abs() < 1e-9);
+        // The wrist does not move with wrist flex or roll.
+        let w = wrist_point(&[0.3, -0.5, 0.7, 0.0, 0.0]);
+        assert!((w - wrist_point(&[0.3, -0.5, 0.7, 1.1, -2.0])).norm() < 1e-12);
     }
 
     #[test]

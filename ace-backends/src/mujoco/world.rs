@@ -625,3 +625,49 @@ impl World {
         SimTruth { objects, zones }
     }
 }
+
+#[cfg(test)]
+mod arm_model {
+    use mujoco_rs::prelude::*;
+
+    use crate::kinematics::{ARM_JOINTS, JOINT_NAMES, JOINT_RANGES, ToolFrame, tool_point};
+
+    /// The MJCF the simulator runs and the one arm model the policy, the layout and the real
+    /// arm's workspace check use are the same chain: every named tool frame's site sits where
+    /// the model puts it, over poses across the joint ranges.
+    #[test]
+    fn the_mjcf_sites_are_where_the_arm_model_puts_them() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/so101/so101.xml");
+        let model = std::sync::Arc::new(MjModel::from_xml(path).expect("arm MJCF loads"));
+        let mut data = MjData::new(model.clone());
+        let qadr: Vec<usize> = JOINT_NAMES
+            .iter()
+            .map(|n| {
+                let j = model.name_to_id(MjtObjBase::mjOBJ_JOINT, n).expect(n);
+                model.jnt_qposadr()[j] as usize
+            })
+            .collect();
+        let mut rng = crate::rng::SeededRng::new(11);
+        for _ in 0..50 {
+            let q: [f64; ARM_JOINTS] =
+                std::array::from_fn(|i| rng.range(JOINT_RANGES[i].0, JOINT_RANGES[i].1));
+            for (a, v) in qadr.iter().zip(q) {
+                data.qpos_mut()[*a] = v;
+            }
+            data.forward();
+            for frame in [ToolFrame::GraspCenter, ToolFrame::JawTip] {
+                let name = frame.site();
+                let s = model.name_to_id(MjtObjBase::mjOBJ_SITE, name).expect(name);
+                let site = data.site_xpos()[s];
+                let p = tool_point(&q, frame);
+                let d =
+                    ((site[0] - p.x).powi(2) + (site[1] - p.y).powi(2) + (site[2] - p.z).powi(2))
+                        .sqrt();
+                assert!(
+                    d < 1e-4,
+                    "{frame:?} at {q:?}: MJCF {site:?}, model {p}, {d} m apart"
+                );
+            }
+        }
+    }
+}

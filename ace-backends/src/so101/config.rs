@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use ace_core::{Error, Result};
 
 use super::calibration::MOTORS;
-use super::kinematics::Workspace;
+use super::workspace::Workspace;
 
 /// What to do when the motors' EPROM disagrees with the calibration file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

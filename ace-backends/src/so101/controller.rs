@@ -25,8 +25,8 @@ use super::bus::BusOptions;
 use super::calibration::{Calibration, CalibrationSource, GRIPPER, MOTORS, Role};
 use super::config::{OnMismatch, So101Config};
 use super::driver::{Driver, MotorState, ServoIdentity, status_fault};
-use super::kinematics::Workspace;
 use super::normalize::{gripper_to_raw, radians_to_raw, raw_to_gripper, raw_to_radians};
+use super::workspace::Workspace;
 
 /// The joint ranges of the SO-101 description (radians), shoulder_pan … wrist_roll.
 pub const DESCRIPTION_RANGES: [(f64, f64); 5] = [

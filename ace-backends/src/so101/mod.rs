@@ -5,7 +5,8 @@
 //! - [`transport`]: a serial port (`serialport`), behind a trait;
 //! - [`bus`]: ping / read / write / sync read / sync write with deadlines, retries, resync;
 //! - [`driver`]: the SO-101's sequences (handshake, EPROM check, configure, torque, state);
-//! - [`calibration`], [`normalize`], [`kinematics`]: LeRobot's files and units, and FK;
+//! - [`calibration`], [`normalize`], [`workspace`]: LeRobot's files and units, and the
+//!   workspace box (on the one arm model, `crate::kinematics`);
 //! - [`controller`]: safety (ranges, step, workspace, status bits, watchdog) and the blocking
 //!   arm;
 //! - [`arm`]: the async `ace_core::Arm` on a thread that owns the bus;
@@ -21,11 +22,11 @@ pub mod config;
 pub mod control_table;
 pub mod controller;
 pub mod driver;
-pub mod kinematics;
 pub mod normalize;
 pub mod protocol;
 pub mod tools;
 pub mod transport;
+pub mod workspace;
 
 pub use arm::So101Arm;
 pub use config::So101Config;
