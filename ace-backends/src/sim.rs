@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use ace_core::{BuildContext, Error, Frame, Result};
+use ace_core::{BuildContext, Error, Frame, Result, SharedKey};
 use async_trait::async_trait;
 
 /// One object's true state.
@@ -94,11 +94,11 @@ impl std::fmt::Debug for SharedSim {
 }
 
 /// The key under which a simulator registers its world in the [`BuildContext`].
-pub const SIM_WORLD_KEY: &str = "sim-world";
+pub const SIM_WORLD_KEY: SharedKey<SharedSim> = SharedKey::new("sim-world");
 
 /// The simulated world of this stack, for backends that need ground truth.
 pub fn sim_world(ctx: &BuildContext, who: &str) -> Result<Arc<dyn SimWorld>> {
-    ctx.get_shared::<SharedSim>(SIM_WORLD_KEY)
+    ctx.get_shared(&SIM_WORLD_KEY)
         .map(|s| s.0.clone())
         .ok_or_else(|| {
             Error::config(format!(

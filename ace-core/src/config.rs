@@ -12,54 +12,34 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// The slots a stack has, in the order they are built.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Slot {
-    /// `[planner]`
-    Planner,
-    /// `[grounder]`
-    Grounder,
-    /// `[tracker]`
-    Tracker,
-    /// `[policy]`
-    Policy,
-    /// `[arm]`
-    Arm,
-    /// `[camera]`
-    Camera,
-    /// `[approval]`
-    Approval,
-    /// `[memory]`
-    Memory,
+macro_rules! define_slot {
+    ($($variant:ident, $name:literal, $tr:ident, $method:ident, $build:ident;)*) => {
+        /// The slots a stack has (generated from the one slot table, `slots.rs`).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum Slot {
+            $(
+                #[doc = concat!("`[", $name, "]`: a `", stringify!($tr), "`.")]
+                $variant,
+            )*
+        }
+
+        impl Slot {
+            /// Every slot, in the order a stack file lists them.
+            pub const ALL: [Slot; [$(Slot::$variant),*].len()] = [$(Slot::$variant),*];
+
+            /// The table name in the file.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Slot::$variant => $name,)*
+                }
+            }
+        }
+    };
 }
 
+with_slots!(define_slot);
+
 impl Slot {
-    /// Every slot.
-    pub const ALL: [Slot; 8] = [
-        Slot::Planner,
-        Slot::Grounder,
-        Slot::Tracker,
-        Slot::Policy,
-        Slot::Arm,
-        Slot::Camera,
-        Slot::Approval,
-        Slot::Memory,
-    ];
-
-    /// The table name in the file.
-    pub fn name(self) -> &'static str {
-        match self {
-            Slot::Planner => "planner",
-            Slot::Grounder => "grounder",
-            Slot::Tracker => "tracker",
-            Slot::Policy => "policy",
-            Slot::Arm => "arm",
-            Slot::Camera => "camera",
-            Slot::Approval => "approval",
-            Slot::Memory => "memory",
-        }
-    }
-
     /// The kind used when the file leaves the slot out, if the slot is optional.
     pub fn default_kind(self) -> Option<&'static str> {
         match self {

@@ -11,6 +11,10 @@
 //! [`testkit`] has test doubles for every trait and the behavior suites the built-in backends pass.
 #![deny(missing_docs)]
 
+// First: the slot table's macro is used by the modules below.
+#[macro_use]
+mod slots;
+
 pub mod approve;
 pub mod config;
 pub mod engine;
@@ -54,7 +58,7 @@ pub use memory::{
     Memory, ObjectKind, ObjectRecord, Placement, Record, RunOrigin, TaskId, TaskStatus,
 };
 pub use outcome::{Decision, Outcome, ReplanScope, StepReport};
-pub use registry::{BuildContext, Registry, Stack};
+pub use registry::{BuildContext, Registry, SharedKey, Stack};
 pub use traits::{
     Approver, Arm, ArmInfo, BackendInfo, Camera, Candidate, Capability, Correction, Delta,
     GroundQuery, Grounder, MemoryStore, Plan, PlanRequest, Planner, PolicyInput, Proposal,

@@ -4,12 +4,13 @@
 //! A plugin is a `cdylib` that calls [`export_plugin!`](crate::export_plugin) once:
 //!
 //! ```
-//! use ace_core::plugin::PluginRegistrar;
+//! use ace_core::Registry;
 //!
-//! fn register(r: &mut PluginRegistrar<'_>) -> ace_core::Result<()> {
+//! // The same function a static build calls (`ace_cli::run_with(register)`); it may also
+//! // return `ace_core::Result<()>`.
+//! pub fn register(r: &mut Registry) {
 //!     // r.grounder("my-grounder", |cfg: MyConfig, _ctx| Ok(Box::new(MyGrounder::new(cfg))));
 //!     let _ = r;
-//!     Ok(())
 //! }
 //!
 //! ace_core::export_plugin!(register);
@@ -31,10 +32,11 @@
 //! checks — the [`Registry`], `Box<dyn Grounder>`, futures, [`Frame`]s — are Rust
 //! types with no stable layout, so host and plugin must be built by the same rustc, against the
 //! same ace-core with the same features, for the same target; the metadata checks exactly that.
-//! Every factory and backend a plugin registers through [`PluginRegistrar`] is wrapped so that a
-//! panic inside it becomes an [`ErrorKind::Unexpected`] error on the plugin's side of the
-//! boundary: each library links its own copy of `std`, and a panic unwinding from one copy into
-//! the other would abort the process.
+//! After the plugin's register function returns, the entry point (plugin-side code) wraps every
+//! factory, config check, rule and built backend it registered, so that a panic inside one
+//! becomes an [`ErrorKind::Unexpected`] error on the plugin's side of the boundary: each library
+//! links its own copy of `std`, and a panic unwinding from one copy into the other would abort
+//! the process. The guard is written once here, per trait ([`Guard`]), not by plugin authors.
 
 use std::ffi::{CStr, c_char};
 use std::future::Future;
@@ -43,15 +45,14 @@ use std::pin::Pin;
 use std::task::{Context, Poll};
 
 use async_trait::async_trait;
-use serde::de::DeserializeOwned;
 
-use crate::config::StackConfig;
+use crate::config::{SlotConfig, StackConfig};
 use crate::error::{Error, ErrorKind, Result};
 use crate::frame::Frame;
 use crate::joints::{ActionChunk, JointCommand, JointState};
 use crate::mask::GoalMask;
 use crate::memory::{ObjectRecord, Record, TaskId};
-use crate::registry::{BuildContext, Registry};
+use crate::registry::{BuildContext, Checker, Factory, Registry, StackRule};
 use crate::traits::{
     Approver, Arm, ArmInfo, BackendInfo, Camera, Candidate, GroundQuery, Grounder, MemoryStore,
     Plan, PlanRequest, Planner, PolicyInput, Proposal, ReplanRequest, Track, Tracker, VaPolicy,
@@ -359,8 +360,8 @@ pub fn check(plugin: &PluginInfo) -> Result<()> {
 // Registration
 
 /// What the host hands the registration entry point: a scratch registry to fill, its log
-/// dispatcher, and room for an error message. Built and read by the host; plugins see it only
-/// through [`PluginRegistrar`].
+/// dispatcher, and room for an error message. Built and read by the host; plugins see only the
+/// [`Registry`] inside it.
 pub struct RawRegistrar {
     registry: Registry,
     dispatch: tracing::Dispatch,
@@ -397,15 +398,34 @@ impl RawRegistrar {
     }
 }
 
-/// Runs a plugin's register function inside `catch_unwind`; what the macro's export calls.
+/// What a register function may return: nothing, or a [`Result`] whose error refuses the plugin.
+pub trait RegisterOutcome {
+    /// As a result.
+    fn into_result(self) -> Result<()>;
+}
+
+impl RegisterOutcome for () {
+    fn into_result(self) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl RegisterOutcome for Result<()> {
+    fn into_result(self) -> Result<()> {
+        self
+    }
+}
+
+/// Runs a plugin's register function inside `catch_unwind`, then guards what it registered;
+/// what the macro's export calls.
 ///
 /// # Safety
 /// `raw` must be null or point at a live [`RawRegistrar`] built by the same ace-core (checked
 /// through the metadata before the host calls this).
 #[doc(hidden)]
-pub unsafe fn __register(
+pub unsafe fn __register<R: RegisterOutcome>(
     raw: *mut RawRegistrar,
-    register: fn(&mut PluginRegistrar<'_>) -> Result<()>,
+    register: fn(&mut Registry) -> R,
 ) -> u32 {
     if raw.is_null() {
         return STATUS_NULL;
@@ -417,13 +437,14 @@ pub unsafe fn __register(
         // Best effort: hand the host's subscriber to this library's copy of `tracing` (the
         // plugin's events do not reach the host's log yet; see docs/custom-backends.md).
         let _ = tracing::dispatcher::set_global_default(dispatch);
-        let mut r = PluginRegistrar {
-            registry: &mut raw.registry,
-        };
-        register(&mut r)
+        register(&mut raw.registry).into_result()
     }));
     match outcome {
-        Ok(Ok(())) => STATUS_OK,
+        Ok(Ok(())) => {
+            // Here, in the plugin's copy of ace-core, so the guards catch with its `std`.
+            raw.registry.guard_all();
+            STATUS_OK
+        }
         Ok(Err(e)) => {
             raw.message = Some(e.to_string());
             STATUS_ERROR
@@ -447,8 +468,8 @@ fn panicked(kind: &str, op: &'static str, payload: &(dyn std::any::Any + Send)) 
 }
 
 /// Writes a plugin's two exports (see the [module docs](crate::plugin)):
-/// `ace_core::export_plugin!(register);` where `register` is a
-/// `fn(&mut PluginRegistrar<'_>) -> ace_core::Result<()>`.
+/// `ace_core::export_plugin!(register);` where `register` is a `fn(&mut Registry)`, or a
+/// `fn(&mut Registry) -> ace_core::Result<()>` — the same function a static build calls.
 #[macro_export]
 macro_rules! export_plugin {
     ($register:path) => {
@@ -473,19 +494,6 @@ macro_rules! export_plugin {
             unsafe { $crate::plugin::__register(raw, $register) }
         }
     };
-}
-
-/// The registry as a plugin sees it: the same typed factories as [`Registry`], each wrapped so
-/// that a panic in the factory or in the backend it builds becomes an error on the plugin's side
-/// of the boundary.
-pub struct PluginRegistrar<'a> {
-    registry: &'a mut Registry,
-}
-
-impl std::fmt::Debug for PluginRegistrar<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        self.registry.fmt(f)
-    }
 }
 
 /// A future that turns a panic while polling into `Err(payload)`.
@@ -695,77 +703,87 @@ fn sync_guard<T>(kind: &str, op: &'static str, f: impl FnOnce() -> Result<T>) ->
     }
 }
 
-macro_rules! registrar_methods {
-    ($($method:ident, $tr:ident, |$b:ident, $k:ident| $make:expr;)*) => {
-        impl PluginRegistrar<'_> {
-            $(
-                #[doc = concat!("Registers a `", stringify!($tr), "` factory under `kind`, like [`Registry::", stringify!($method), "`]; the factory and the backend it builds are guarded against panics.")]
-                pub fn $method<C, F>(&mut self, kind: &str, factory: F) -> &mut Self
-                where
-                    C: DeserializeOwned + 'static,
-                    F: Fn(C, &BuildContext) -> Result<Box<dyn $tr>> + Send + Sync + 'static,
-                {
-                    let kind_owned = kind.to_string();
-                    self.registry.$method(kind, move |cfg: C, ctx: &BuildContext| {
-                        let $k = kind_owned.clone();
-                        sync_guard(&kind_owned, concat!("the ", stringify!($tr), " factory"), || {
-                            let $b = factory(cfg, ctx)?;
-                            let out: Box<dyn $tr> = Box::new($make);
-                            Ok(out)
-                        })
-                    });
-                    self
+/// A backend trait whose objects the plugin boundary can wrap: every call of the wrapper
+/// catches a panic of the inner backend and returns it as an error naming the kind and method.
+pub trait Guard {
+    /// `backend`, wrapped.
+    fn guard(backend: Box<Self>, kind: &str) -> Box<Self>;
+}
+
+macro_rules! guard_impls {
+    ($($tr:ident => |$b:ident, $k:ident| $make:expr;)*) => {
+        $(
+            impl Guard for dyn $tr {
+                fn guard($b: Box<Self>, kind: &str) -> Box<Self> {
+                    let $k = kind.to_string();
+                    Box::new($make)
                 }
-            )*
-        }
+            }
+        )*
     };
 }
 
-registrar_methods! {
-    planner, Planner, |b, k| {
+guard_impls! {
+    Planner => |b, k| {
         let info = b.info();
         GuardedPlanner(Guarded { inner: Some(b), kind: k }, info)
     };
-    grounder, Grounder, |b, k| {
+    Grounder => |b, k| {
         let info = b.info();
         GuardedGrounder(Guarded { inner: Some(b), kind: k }, info)
     };
-    tracker, Tracker, |b, k| {
+    Tracker => |b, k| {
         let info = b.info();
         GuardedTracker(Guarded { inner: Some(b), kind: k }, info)
     };
-    policy, VaPolicy, |b, k| {
+    VaPolicy => |b, k| {
         let info = b.info();
         GuardedPolicy(Guarded { inner: Some(b), kind: k }, info)
     };
-    arm, Arm, |b, k| {
+    Arm => |b, k| {
         let info = b.info();
         GuardedArm(Guarded { inner: Some(b), kind: k }, info)
     };
-    camera, Camera, |b, k| {
+    Camera => |b, k| {
         let info = b.info();
         GuardedCamera(Guarded { inner: Some(b), kind: k }, info)
     };
-    approver, Approver, |b, k| {
+    Approver => |b, k| {
         let (info, human) = (b.info(), b.is_human());
         GuardedApprover(Guarded { inner: Some(b), kind: k }, info, human)
     };
-    memory, MemoryStore, |b, k| {
+    MemoryStore => |b, k| {
         let info = b.info();
         GuardedMemory(Guarded { inner: Some(b), kind: k }, info)
     };
 }
 
-impl PluginRegistrar<'_> {
-    /// Adds a cross-slot rule, like [`Registry::rule`]; a panic in it becomes an error.
-    pub fn rule(
-        &mut self,
-        rule: impl Fn(&StackConfig) -> Result<()> + Send + Sync + 'static,
-    ) -> &mut Self {
-        self.registry
-            .rule(move |cfg| sync_guard("plugin rule", "a plugin's stack rule", || rule(cfg)));
-        self
-    }
+/// A factory and its config check, each wrapped: a panic becomes an error, and what the
+/// factory builds is [guarded](Guard).
+pub(crate) fn guard_entry<T: ?Sized + Guard + 'static>(
+    kind: &str,
+    build: Factory<T>,
+    check: Checker,
+) -> (Factory<T>, Checker) {
+    let k = kind.to_string();
+    let build: Factory<T> = Box::new(move |cfg: &SlotConfig, ctx: &BuildContext| {
+        sync_guard(&k, "a plugin's factory", || {
+            let b = build(cfg, ctx)?;
+            // Asking for the info (in `guard`) runs plugin code too.
+            Ok(T::guard(b, &k))
+        })
+    });
+    let k = kind.to_string();
+    let check: Checker =
+        Box::new(move |cfg: &SlotConfig| sync_guard(&k, "a plugin's config check", || check(cfg)));
+    (build, check)
+}
+
+/// A cross-slot rule, wrapped so a panic in it becomes an error.
+pub(crate) fn guard_rule(rule: StackRule) -> StackRule {
+    Box::new(move |cfg: &StackConfig| {
+        sync_guard("plugin rule", "a plugin's stack rule", || rule(cfg))
+    })
 }
 
 #[cfg(test)]
@@ -825,16 +843,20 @@ mod tests {
         assert!(e.contains("layouts differ"), "{e}");
     }
 
-    fn reg_ok(r: &mut PluginRegistrar<'_>) -> Result<()> {
+    fn reg_ok(r: &mut Registry) {
         r.approver("p-auto", |_: crate::registry::NoKeys, _| {
             Ok(Box::new(crate::approve::AutoApprover))
         });
-        Ok(())
     }
 
-    fn reg_panics(r: &mut PluginRegistrar<'_>) -> Result<()> {
-        reg_ok(r)?;
+    fn reg_panics(r: &mut Registry) -> Result<()> {
+        reg_ok(r);
         panic!("boom in registration")
+    }
+
+    fn reg_fails(r: &mut Registry) -> Result<()> {
+        reg_ok(r);
+        Err(Error::config("no licence file"))
     }
 
     #[test]
@@ -850,6 +872,10 @@ mod tests {
         // SAFETY: a live registrar.
         assert_eq!(unsafe { __register(&mut raw, reg_panics) }, STATUS_PANIC);
         assert_eq!(raw.message(), Some("boom in registration"));
+        let mut raw = RawRegistrar::new(tracing::Dispatch::none());
+        // SAFETY: a live registrar.
+        assert_eq!(unsafe { __register(&mut raw, reg_fails) }, STATUS_ERROR);
+        assert!(raw.message().unwrap().contains("no licence file"));
         // SAFETY: null is allowed.
         assert_eq!(
             unsafe { __register(std::ptr::null_mut(), reg_ok) },
@@ -871,12 +897,12 @@ mod tests {
     #[tokio::test]
     async fn backend_panics_become_errors() {
         let mut raw = RawRegistrar::new(tracing::Dispatch::none());
-        fn reg(r: &mut PluginRegistrar<'_>) -> Result<()> {
+        fn reg(r: &mut Registry) {
             r.grounder("bomb", |_: crate::registry::NoKeys, _| Ok(Box::new(Bomb)));
             r.grounder("bad-factory", |_: crate::registry::NoKeys, _| {
                 panic!("factory exploded")
             });
-            Ok(())
+            r.rule(|_| panic!("rule exploded"));
         }
         // SAFETY: a live registrar.
         assert_eq!(unsafe { __register(&mut raw, reg) }, STATUS_OK);
@@ -900,5 +926,17 @@ mod tests {
         );
         let e = reg.build_grounder(&cfg, &ctx).err().unwrap();
         assert!(e.to_string().contains("factory exploded"), "{e}");
+        let mut full = Registry::new();
+        crate::testkit::register(&mut full);
+        full.merge(reg).unwrap();
+        let stack = crate::config::StackConfig::parse(
+            "[planner]\nkind = \"scripted\"\nsteps = []\n[grounder]\nkind = \"bomb\"\n[tracker]\nkind = \"fake\"\n[policy]\nkind = \"scripted\"\n[arm]\nkind = \"recording\"\n[camera]\nkind = \"fake\"\n",
+            "t.toml",
+            std::path::PathBuf::from("."),
+        )
+        .unwrap();
+        let e = full.validate(&stack).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Unexpected);
+        assert!(e.to_string().contains("rule exploded"), "{e}");
     }
 }

@@ -6,7 +6,8 @@
 //! labs add theirs through `ace_cli::run_with`).
 
 use std::any::Any;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -56,33 +57,68 @@ impl BuildContext {
 
     /// The shared value under `key`, created by `make` on first use.
     ///
-    /// A value of another type under the same key is an error.
+    /// Two keys of different types with the same name are an error (name keys after their
+    /// crate, e.g. `mujoco-world`).
     pub fn shared<T: Any + Send + Sync>(
         &self,
-        key: &str,
+        key: &SharedKey<T>,
         make: impl FnOnce() -> Result<T>,
     ) -> Result<Arc<T>> {
         let mut map = self.shared.lock().unwrap();
-        if let Some(v) = map.get(key) {
+        if let Some(v) = map.get(key.name) {
             return v.clone().downcast::<T>().map_err(|_| {
-                Error::unexpected(format!("shared resource `{key}` has another type"))
+                Error::unexpected(format!(
+                    "shared resource `{}` was created with another type",
+                    key.name
+                ))
             });
         }
         let v = Arc::new(make()?);
-        map.insert(key.to_string(), v.clone());
+        map.insert(key.name.to_string(), v.clone());
         Ok(v)
     }
 
-    /// The shared value under `key`, if one was created.
-    pub fn get_shared<T: Any + Send + Sync>(&self, key: &str) -> Option<Arc<T>> {
+    /// The shared value under `key`, if a factory built before this one created it.
+    pub fn get_shared<T: Any + Send + Sync>(&self, key: &SharedKey<T>) -> Option<Arc<T>> {
         let map = self.shared.lock().unwrap();
-        map.get(key).and_then(|v| v.clone().downcast::<T>().ok())
+        map.get(key.name)
+            .and_then(|v| v.clone().downcast::<T>().ok())
     }
 }
 
-type Factory<T> = Box<dyn Fn(&SlotConfig, &BuildContext) -> Result<Box<T>> + Send + Sync>;
-type Checker = Box<dyn Fn(&SlotConfig) -> Result<()> + Send + Sync>;
-type StackRule = Box<dyn Fn(&StackConfig) -> Result<()> + Send + Sync>;
+/// The typed name of a value the factories of one stack share through [`BuildContext`]
+/// (a simulator's world that its arm creates and its camera and oracles read): a `const` in
+/// the crate that owns the value, so every reader gets the type the writer put.
+pub struct SharedKey<T> {
+    name: &'static str,
+    _type: PhantomData<fn() -> T>,
+}
+
+impl<T> SharedKey<T> {
+    /// A key; `name` is unique per stack (prefix it with the crate or kind).
+    pub const fn new(name: &'static str) -> Self {
+        SharedKey {
+            name,
+            _type: PhantomData,
+        }
+    }
+
+    /// The key's name.
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+}
+
+impl<T> std::fmt::Debug for SharedKey<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SharedKey({})", self.name)
+    }
+}
+
+pub(crate) type Factory<T> =
+    Box<dyn Fn(&SlotConfig, &BuildContext) -> Result<Box<T>> + Send + Sync>;
+pub(crate) type Checker = Box<dyn Fn(&SlotConfig) -> Result<()> + Send + Sync>;
+pub(crate) type StackRule = Box<dyn Fn(&StackConfig) -> Result<()> + Send + Sync>;
 
 struct Entry<T: ?Sized> {
     build: Factory<T>,
@@ -113,6 +149,25 @@ impl<T: ?Sized> Factories<T> {
             .insert(kind.to_string(), Entry { build, check });
     }
 
+    fn guard_all(&mut self)
+    where
+        T: crate::plugin::Guard + 'static,
+    {
+        self.by_kind = std::mem::take(&mut self.by_kind)
+            .into_iter()
+            .map(|(kind, e)| {
+                let e = crate::plugin::guard_entry(&kind, e.build, e.check);
+                (
+                    kind,
+                    Entry {
+                        build: e.0,
+                        check: e.1,
+                    },
+                )
+            })
+            .collect();
+    }
+
     fn entry(&self, cfg: &SlotConfig) -> Result<&Entry<T>> {
         self.by_kind.get(&cfg.kind).ok_or_else(|| {
             let kinds: Vec<&str> = self.by_kind.keys().map(String::as_str).collect();
@@ -128,29 +183,6 @@ impl<T: ?Sized> Factories<T> {
                 }
             ))
         })
-    }
-}
-
-/// Every backend a stack can be built from, by slot and kind.
-pub struct Registry {
-    planners: Factories<dyn Planner>,
-    grounders: Factories<dyn Grounder>,
-    trackers: Factories<dyn Tracker>,
-    policies: Factories<dyn VaPolicy>,
-    arms: Factories<dyn Arm>,
-    cameras: Factories<dyn Camera>,
-    approvers: Factories<dyn Approver>,
-    memories: Factories<dyn MemoryStore>,
-    rules: Vec<StackRule>,
-}
-
-impl std::fmt::Debug for Registry {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mut d = f.debug_struct("Registry");
-        for slot in Slot::ALL {
-            d.field(slot.name(), &self.kinds(slot));
-        }
-        d.finish()
     }
 }
 
@@ -172,87 +204,126 @@ fn default_runs() -> PathBuf {
     PathBuf::from("runs")
 }
 
-macro_rules! slot_methods {
-    ($($method:ident, $build:ident, $field:ident, $tr:ident, $variant:ident;)*) => {
+macro_rules! define_registry {
+    ($($variant:ident, $name:literal, $tr:ident, $method:ident, $build:ident;)*) => {
+        /// Every backend a stack can be built from, by slot and kind.
+        pub struct Registry {
+            $($method: Factories<dyn $tr>,)*
+            rules: Vec<StackRule>,
+            /// `(slot, kind)`s whose factory creates a shared value other slots read.
+            providers: BTreeSet<(Slot, String)>,
+        }
+
         impl Registry {
+            /// A registry with no kinds at all (not even ace-core's own): what a plugin registers
+            /// into before the host [merges](Registry::merge) it.
+            pub fn empty() -> Self {
+                Registry {
+                    $($method: Factories::default(),)*
+                    rules: Vec::new(),
+                    providers: BTreeSet::new(),
+                }
+            }
+
             $(
-                #[doc = concat!("Registers a `", stringify!($tr), "` factory under `kind`, with its typed config `C`.")]
+                #[doc = concat!("Registers a `", stringify!($tr), "` factory for `[", $name, "]` under `kind`, with its typed config `C`.")]
                 pub fn $method<C, F>(&mut self, kind: &str, factory: F) -> &mut Self
                 where
                     C: DeserializeOwned + 'static,
                     F: Fn(C, &BuildContext) -> Result<Box<dyn $tr>> + Send + Sync + 'static,
                 {
-                    self.$field.insert(kind, factory);
+                    self.$method.insert(kind, factory);
                     self
                 }
 
                 #[doc = concat!("Builds one `", stringify!($tr), "` from its slot config (decoding its keys; no I/O).")]
                 pub fn $build(&self, cfg: &SlotConfig, ctx: &BuildContext) -> Result<Box<dyn $tr>> {
-                    (self.$field.entry(cfg)?.build)(cfg, ctx)
+                    (self.$method.entry(cfg)?.build)(cfg, ctx)
                 }
             )*
 
             /// The kinds registered for a slot, sorted.
             pub fn kinds(&self, slot: Slot) -> Vec<String> {
                 match slot {
-                    $(Slot::$variant => self.$field.by_kind.keys().cloned().collect(),)*
+                    $(Slot::$variant => self.$method.by_kind.keys().cloned().collect(),)*
                 }
             }
 
             fn check_slot(&self, cfg: &SlotConfig) -> Result<()> {
                 match cfg.slot {
-                    $(Slot::$variant => (self.$field.entry(cfg)?.check)(cfg),)*
+                    $(Slot::$variant => (self.$method.entry(cfg)?.check)(cfg),)*
+                }
+            }
+
+            fn take_all(&mut self, other: Registry) {
+                $(self.$method.by_kind.extend(other.$method.by_kind);)*
+                self.rules.extend(other.rules);
+                self.providers.extend(other.providers);
+            }
+
+            /// Wraps every factory, check and rule so a panic in it, or in a backend it builds,
+            /// becomes an error (what a plugin's registration does on its side of the boundary).
+            pub(crate) fn guard_all(&mut self) {
+                $(self.$method.guard_all();)*
+                self.rules = std::mem::take(&mut self.rules)
+                    .into_iter()
+                    .map(crate::plugin::guard_rule)
+                    .collect();
+            }
+
+            /// Builds one slot into the stack being assembled.
+            fn build_into(&self, parts: &mut Parts, cfg: &SlotConfig, ctx: &BuildContext) -> Result<()> {
+                match cfg.slot {
+                    $(Slot::$variant => parts.$method = Some(self.$build(cfg, ctx)?),)*
+                }
+                Ok(())
+            }
+        }
+
+        /// A built stack: one backend per slot plus the engine's config.
+        pub struct Stack {
+            $(
+                #[doc = concat!("`[", $name, "]`")]
+                pub $method: Box<dyn $tr>,
+            )*
+            /// `[engine]`
+            pub engine: EngineConfig,
+        }
+
+        impl std::fmt::Debug for Stack {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_struct("Stack")
+                    $(.field($name, &self.$method.info().kind))*
+                    .finish()
+            }
+        }
+
+        /// The slots of a stack while [`Registry::build`] fills them.
+        #[derive(Default)]
+        struct Parts {
+            $($method: Option<Box<dyn $tr>>,)*
+        }
+
+        impl Parts {
+            fn finish(self, engine: EngineConfig) -> Stack {
+                Stack {
+                    $($method: self.$method.expect("every slot is built"),)*
+                    engine,
                 }
             }
         }
     };
 }
 
-slot_methods! {
-    planner, build_planner, planners, Planner, Planner;
-    grounder, build_grounder, grounders, Grounder, Grounder;
-    tracker, build_tracker, trackers, Tracker, Tracker;
-    policy, build_policy, policies, VaPolicy, Policy;
-    arm, build_arm, arms, Arm, Arm;
-    camera, build_camera, cameras, Camera, Camera;
-    approver, build_approver, approvers, Approver, Approval;
-    memory, build_memory, memories, MemoryStore, Memory;
-}
+with_slots!(define_registry);
 
-/// A built stack: one backend per slot plus the engine's config.
-pub struct Stack {
-    /// `[planner]`
-    pub planner: Box<dyn Planner>,
-    /// `[grounder]`
-    pub grounder: Box<dyn Grounder>,
-    /// `[tracker]`
-    pub tracker: Box<dyn Tracker>,
-    /// `[policy]`
-    pub policy: Box<dyn VaPolicy>,
-    /// `[arm]`
-    pub arm: Box<dyn Arm>,
-    /// `[camera]`
-    pub camera: Box<dyn Camera>,
-    /// `[approval]`
-    pub approver: Box<dyn Approver>,
-    /// `[memory]`
-    pub memory: Box<dyn MemoryStore>,
-    /// `[engine]`
-    pub engine: EngineConfig,
-}
-
-impl std::fmt::Debug for Stack {
+impl std::fmt::Debug for Registry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Stack")
-            .field("planner", &self.planner.info().kind)
-            .field("grounder", &self.grounder.info().kind)
-            .field("tracker", &self.tracker.info().kind)
-            .field("policy", &self.policy.info().kind)
-            .field("arm", &self.arm.info().kind)
-            .field("camera", &self.camera.info().kind)
-            .field("approval", &self.approver.info().kind)
-            .field("memory", &self.memory.info().kind)
-            .finish()
+        let mut d = f.debug_struct("Registry");
+        for slot in Slot::ALL {
+            d.field(slot.name(), &self.kinds(slot));
+        }
+        d.finish()
     }
 }
 
@@ -263,22 +334,6 @@ impl Default for Registry {
 }
 
 impl Registry {
-    /// A registry with no kinds at all (not even ace-core's own): what a plugin registers into
-    /// before the host [merges](Registry::merge) it.
-    pub fn empty() -> Self {
-        Registry {
-            planners: Factories::default(),
-            grounders: Factories::default(),
-            trackers: Factories::default(),
-            policies: Factories::default(),
-            arms: Factories::default(),
-            cameras: Factories::default(),
-            approvers: Factories::default(),
-            memories: Factories::default(),
-            rules: Vec::new(),
-        }
-    }
-
     /// The first kind registered both here and in `other`, with its slot: what [`merge`]
     /// refuses.
     ///
@@ -302,26 +357,7 @@ impl Registry {
                 "[{slot}] kind \"{k}\" is already registered; a plugin may add kinds, not replace them"
             )));
         }
-        let Registry {
-            planners,
-            grounders,
-            trackers,
-            policies,
-            arms,
-            cameras,
-            approvers,
-            memories,
-            rules,
-        } = other;
-        self.planners.by_kind.extend(planners.by_kind);
-        self.grounders.by_kind.extend(grounders.by_kind);
-        self.trackers.by_kind.extend(trackers.by_kind);
-        self.policies.by_kind.extend(policies.by_kind);
-        self.arms.by_kind.extend(arms.by_kind);
-        self.cameras.by_kind.extend(cameras.by_kind);
-        self.approvers.by_kind.extend(approvers.by_kind);
-        self.memories.by_kind.extend(memories.by_kind);
-        self.rules.extend(rules);
+        self.take_all(other);
         Ok(())
     }
 
@@ -389,23 +425,27 @@ impl Registry {
         Ok(())
     }
 
+    /// Declares that `kind` of `slot` creates the shared value under `key` (with
+    /// [`BuildContext::shared`]) that other slots' factories read: [`Registry::build`] builds
+    /// the slots whose kind provides something first, then the rest, each group in slot order.
+    pub fn provides<T>(&mut self, slot: Slot, kind: &str, key: &SharedKey<T>) -> &mut Self {
+        let _ = key;
+        self.providers.insert((slot, kind.to_string()));
+        self
+    }
+
     /// Validates, then builds every backend (factories do no I/O; `connect` comes later).
+    ///
+    /// Slots whose kind [provides](Registry::provides) a shared value are built first.
     pub fn build(&self, cfg: &StackConfig, ctx: &BuildContext) -> Result<Stack> {
         self.validate(cfg)?;
-        let s = |slot| cfg.slot(slot);
-        // The arm and camera go first: simulators create the shared world there.
-        let arm = (self.arms.entry(s(Slot::Arm))?.build)(s(Slot::Arm), ctx)?;
-        let camera = (self.cameras.entry(s(Slot::Camera))?.build)(s(Slot::Camera), ctx)?;
-        Ok(Stack {
-            planner: (self.planners.entry(s(Slot::Planner))?.build)(s(Slot::Planner), ctx)?,
-            grounder: (self.grounders.entry(s(Slot::Grounder))?.build)(s(Slot::Grounder), ctx)?,
-            tracker: (self.trackers.entry(s(Slot::Tracker))?.build)(s(Slot::Tracker), ctx)?,
-            policy: (self.policies.entry(s(Slot::Policy))?.build)(s(Slot::Policy), ctx)?,
-            arm,
-            camera,
-            approver: (self.approvers.entry(s(Slot::Approval))?.build)(s(Slot::Approval), ctx)?,
-            memory: (self.memories.entry(s(Slot::Memory))?.build)(s(Slot::Memory), ctx)?,
-            engine: cfg.engine.clone(),
-        })
+        let provides = |s: &SlotConfig| self.providers.contains(&(s.slot, s.kind.clone()));
+        let (first, rest): (Vec<&SlotConfig>, Vec<&SlotConfig>) =
+            cfg.slots.iter().partition(|s| provides(s));
+        let mut parts = Parts::default();
+        for s in first.into_iter().chain(rest) {
+            self.build_into(&mut parts, s, ctx)?;
+        }
+        Ok(parts.finish(cfg.engine.clone()))
     }
 }

@@ -16,7 +16,7 @@ mod world;
 
 use std::sync::Arc;
 
-use ace_core::{BuildContext, Error, Registry, Result};
+use ace_core::{BuildContext, Error, Registry, Result, SharedKey};
 
 pub use arm::MujocoArm;
 pub use camera::MujocoCamera;
@@ -25,10 +25,10 @@ pub use world::WorldHandle;
 
 use crate::sim::{SIM_WORLD_KEY, SharedSim};
 
-const WORLD_KEY: &str = "mujoco-world";
+const WORLD_KEY: SharedKey<WorldHandle> = SharedKey::new("mujoco-world");
 
 fn world(ctx: &BuildContext) -> Result<WorldHandle> {
-    ctx.get_shared::<WorldHandle>(WORLD_KEY)
+    ctx.get_shared(&WORLD_KEY)
         .map(|w| (*w).clone())
         .ok_or_else(|| {
             Error::config(
@@ -43,11 +43,14 @@ pub fn register(registry: &mut Registry) {
         let path = ctx.resolve(&cfg.scene);
         let handle = WorldHandle::new(cfg, path, ctx.seed());
         let shared = handle.clone();
-        ctx.shared(WORLD_KEY, || Ok(shared))?;
+        ctx.shared(&WORLD_KEY, || Ok(shared))?;
         let sim = handle.clone();
-        ctx.shared(SIM_WORLD_KEY, || Ok(SharedSim(Arc::new(sim))))?;
+        ctx.shared(&SIM_WORLD_KEY, || Ok(SharedSim(Arc::new(sim))))?;
         Ok(Box::new(MujocoArm::new(handle)))
     });
+    // The camera and the simulator oracles read the world the arm creates.
+    registry.provides(ace_core::Slot::Arm, "mujoco", &WORLD_KEY);
+    registry.provides(ace_core::Slot::Arm, "mujoco", &SIM_WORLD_KEY);
     registry.camera("mujoco", |cfg: MujocoCameraConfig, ctx| {
         Ok(Box::new(MujocoCamera::new(world(ctx)?, cfg)))
     });

@@ -19,7 +19,7 @@ pub use world::{FakeObject, FakeWorld, FakeZone, TransferFault, WorldState};
 
 use crate::config::EngineConfig;
 use crate::memory::InMemoryStore;
-use crate::registry::{BuildContext, NoKeys, Registry, Stack};
+use crate::registry::{BuildContext, NoKeys, Registry, SharedKey, Stack};
 use crate::traits::{Approver, Planner};
 
 /// A stack over a fake world: fake camera, grounder and tracker, scripted policy, recording arm,
@@ -74,8 +74,9 @@ pub struct ScriptedPlannerConfig {
 /// Registers the doubles under test kinds (`fake`, `scripted`, `recording`) over one fake world
 /// shared through the [`BuildContext`] (the number-cubes world).
 pub fn register(r: &mut Registry) {
+    const WORLD: SharedKey<FakeWorld> = SharedKey::new("testkit-world");
     fn world(ctx: &BuildContext) -> crate::Result<FakeWorld> {
-        Ok((*ctx.shared("testkit-world", || Ok(FakeWorld::number_cubes()))?).clone())
+        Ok((*ctx.shared(&WORLD, || Ok(FakeWorld::number_cubes()))?).clone())
     }
     r.planner("scripted", |c: ScriptedPlannerConfig, _| {
         let steps = c

@@ -2,9 +2,9 @@
 //! panic and keep none of its kinds.
 #![forbid(unsafe_code)]
 
-use ace_core::plugin::PluginRegistrar;
+use ace_core::Registry;
 
-fn register(r: &mut PluginRegistrar<'_>) -> ace_core::Result<()> {
+fn register(r: &mut Registry) {
     r.approver("half-loaded", |_: ace_core::registry::NoKeys, _| {
         Ok(Box::new(ace_core::approve::AutoApprover))
     });
