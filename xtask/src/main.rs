@@ -4,6 +4,9 @@
 //!   clone (`$ACE_CACHE`, default `~/.cache/ace`) and link them under the repo.
 //! - `cargo xtask test` — set-up, then every test of the workspace.
 //! - `cargo xtask demo [instruction]` — set-up, then the full ACE loop in MuJoCo.
+//! - `cargo xtask api [--bless]` — compare ace-core's public API with its committed listing.
+
+mod api;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup(),
+        Some("api") => api::api(&root(), args.get(1).map(String::as_str) == Some("--bless")),
         Some("test") => setup().and_then(|()| {
             run(cargo()
                 .args(["test", "--workspace", "--all-features"])
@@ -75,7 +79,7 @@ fn main() -> ExitCode {
                 ])
                 .arg(instruction))
         }),
-        _ => Err("usage: cargo xtask <setup | test [cargo test args] | demo [instruction]>".into()),
+        _ => Err("usage: cargo xtask <setup | test [cargo test args] | demo [instruction] | api [--bless]>".into()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
