@@ -7,11 +7,11 @@ use std::time::Duration;
 
 use ace_backends::diffusion::{DiffusionPolicy, LoadOptions, Observation, SchedulerKind, fixtures};
 use ace_backends::policy_io::{self, Units};
-use ace_core::testkit::{FakeCamera, FakeWorld, behavior};
 use ace_core::{
     ArmInfo, BinaryMask, BuildContext, Camera, ErrorKind, GoalMask, JointState, PolicyInput,
     Registry, Slot, SlotConfig,
 };
+use ace_testkit::{FakeCamera, FakeWorld, behavior};
 
 fn checkpoint(variant: &str) -> tempfile::TempDir {
     let src = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -24,7 +24,7 @@ fn checkpoint(variant: &str) -> tempfile::TempDir {
 
 /// The SO-101's joint layout (5 joints + gripper), from the test kit's recording arm.
 fn so101() -> ArmInfo {
-    ace_core::Arm::info(&ace_core::testkit::RecordingArm::new(None))
+    ace_core::Arm::info(&ace_testkit::RecordingArm::new(None))
 }
 
 fn joints() -> JointState {

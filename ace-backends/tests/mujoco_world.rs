@@ -50,14 +50,14 @@ fn build_camera(r: &Registry, cfg: &SlotConfig, ctx: &BuildContext) -> Box<dyn C
 #[tokio::test]
 async fn arm_passes_the_behavior_suite() {
     let mut s = sim(1, toml::Table::new(), toml::Table::new());
-    ace_core::testkit::behavior::arm(s.arm.as_mut()).await;
+    ace_testkit::behavior::arm(s.arm.as_mut()).await;
 }
 
 #[tokio::test]
 async fn camera_passes_the_behavior_suite_and_masks_sit_where_poses_project() {
     let mut s = sim(2, toml::Table::new(), toml::Table::new());
     s.arm.connect().await.unwrap();
-    let frame = ace_core::testkit::behavior::camera(s.camera.as_mut()).await;
+    let frame = ace_testkit::behavior::camera(s.camera.as_mut()).await;
     frame
         .rgb
         .save(std::env::temp_dir().join("ace_mujoco_front.png"))

@@ -14,11 +14,11 @@ use ace_backends::onnx::{
     OnnxPolicy, OnnxPolicyConfig, OnnxSamConfig, OnnxSamGrounder, SAM_PIXEL_MEAN, SAM_PIXEL_STD,
     runtime,
 };
-use ace_core::testkit::{FakeCamera, FakeWorld, behavior};
 use ace_core::{
     ArmInfo, BuildContext, Camera, ErrorKind, Frame, GoalMask, GroundQuery, Grounder, JointState,
     PixelPoint, PolicyInput, Registry, Slot, SlotConfig, VaPolicy,
 };
+use ace_testkit::{FakeCamera, FakeWorld, behavior};
 
 const TOL: f32 = 1e-5;
 
@@ -93,7 +93,7 @@ async fn sam_frame(sequence: u64) -> Frame {
 
 /// The SO-101's joint layout (5 joints + gripper), from the test kit's recording arm.
 fn so101() -> ArmInfo {
-    ace_core::Arm::info(&ace_core::testkit::RecordingArm::new(None))
+    ace_core::Arm::info(&ace_testkit::RecordingArm::new(None))
 }
 
 fn policy_mask() -> GoalMask {

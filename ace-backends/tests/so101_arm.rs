@@ -97,7 +97,7 @@ async fn connect_configure_read_clamped_send_disconnect() {
 async fn behavior_suite_passes() {
     let (sim, cal) = calibrated_sim(false);
     let mut arm = arm(config(&sim, &cal), &cal);
-    ace_core::testkit::behavior::arm(&mut arm).await;
+    ace_testkit::behavior::arm(&mut arm).await;
     assert!(sim.all_limp());
 }
 
@@ -105,7 +105,7 @@ async fn behavior_suite_passes() {
 async fn behavior_suite_passes_with_wire_time() {
     let (sim, cal) = calibrated_sim(true);
     let mut arm = arm(config(&sim, &cal), &cal);
-    ace_core::testkit::behavior::arm(&mut arm).await;
+    ace_testkit::behavior::arm(&mut arm).await;
     assert!(sim.all_limp());
 }
 

@@ -5,11 +5,11 @@
 
 use std::time::{Duration, Instant};
 
-use ace_core::testkit::{
+use ace_core::{BBox, Engine, EngineConfig, TaskId};
+use ace_testkit::{
     FakeObject, FakeWorld, RecordingArm, ScriptedApprover, ScriptedPlanner, ScriptedPolicy,
     fake_stack, plan, step,
 };
-use ace_core::{BBox, Engine, EngineConfig, TaskId};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 const CHUNKS: usize = 250;

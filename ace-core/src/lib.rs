@@ -7,8 +7,8 @@
 //! overlap and the engine advances, retries, repairs the mask or replans.
 //!
 //! Labs depend on this crate to write backends: implement a trait from [`traits`], register a
-//! factory in a [`Registry`], and name its `kind` in the stack TOML. With the `testkit` feature,
-//! [`testkit`] has test doubles for every trait and the behavior suites the built-in backends pass.
+//! factory in a [`Registry`], and name its `kind` in the stack TOML. The `ace-testkit` crate has
+//! test doubles for every trait and the behavior suites the built-in backends pass.
 #![deny(missing_docs)]
 
 // First: the slot table's macro is used by the modules below.
@@ -30,9 +30,6 @@ pub mod spawn;
 pub mod traits;
 pub mod workflow;
 pub mod zone;
-
-#[cfg(feature = "testkit")]
-pub mod testkit;
 
 /// Crates whose types appear in ace-core's public API, re-exported so a lab pins one version
 /// through ace-core instead of matching it by hand: `ace_core::image::RgbImage` (frames),

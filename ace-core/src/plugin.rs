@@ -89,12 +89,9 @@ pub const RUSTC_VERSION: &str = env!("ACE_RUSTC_VERSION");
 pub const TARGET: &str = env!("ACE_TARGET");
 
 /// ace-core's enabled cargo features and the panic strategy, space-separated and sorted, e.g.
-/// `"panic=unwind"` or `"panic=unwind testkit"`.
+/// `"panic=unwind"` (ace-core has no cargo features today; the test doubles live in the
+/// `ace-testkit` crate, so a test host and a plugin build ace-core alike).
 pub const FEATURES: &str = FEATURES_C.split_at(FEATURES_C.len() - 1).0;
-
-/// Features in [`FEATURES`] that add items but change no type registration passes; the host
-/// ignores them when it compares (a host built for tests has `testkit`, a plugin need not).
-pub const ABI_NEUTRAL_FEATURES: &[&str] = &["testkit"];
 
 /// A fingerprint of the sizes and alignments of the types that cross the boundary (including
 /// those of ace-core's dependencies that appear in them, such as `toml::Table`), so a host and
@@ -164,13 +161,7 @@ const VERSION_C: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
 const RUSTC_C: &str = concat!(env!("ACE_RUSTC_VERSION"), "\0");
 const TARGET_C: &str = concat!(env!("ACE_TARGET"), "\0");
 const FEATURES_C: &str = if cfg!(panic = "unwind") {
-    if cfg!(feature = "testkit") {
-        "panic=unwind testkit\0"
-    } else {
-        "panic=unwind\0"
-    }
-} else if cfg!(feature = "testkit") {
-    "panic=abort testkit\0"
+    "panic=unwind\0"
 } else {
     "panic=abort\0"
 };
@@ -293,10 +284,7 @@ impl PluginInfo {
 }
 
 fn abi_features(s: &str) -> Vec<&str> {
-    let mut v: Vec<&str> = s
-        .split_whitespace()
-        .filter(|f| !ABI_NEUTRAL_FEATURES.contains(f))
-        .collect();
+    let mut v: Vec<&str> = s.split_whitespace().collect();
     v.sort_unstable();
     v
 }
@@ -828,12 +816,6 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("features"), "{e}");
-        // testkit changes no type that crosses.
-        check(&PluginInfo {
-            features: "testkit panic=unwind".into(),
-            ..host.clone()
-        })
-        .unwrap();
         let e = check(&PluginInfo {
             layout: host.layout ^ 1,
             ..host
@@ -881,62 +863,5 @@ mod tests {
             unsafe { __register(std::ptr::null_mut(), reg_ok) },
             STATUS_NULL
         );
-    }
-
-    struct Bomb;
-    #[async_trait]
-    impl Grounder for Bomb {
-        fn info(&self) -> BackendInfo {
-            BackendInfo::new("bomb", "panics", [])
-        }
-        async fn segment(&self, _: &Frame, _: &GroundQuery) -> Result<Vec<Candidate>> {
-            panic!("segment exploded")
-        }
-    }
-
-    #[tokio::test]
-    async fn backend_panics_become_errors() {
-        let mut raw = RawRegistrar::new(tracing::Dispatch::none());
-        fn reg(r: &mut Registry) {
-            r.grounder("bomb", |_: crate::registry::NoKeys, _| Ok(Box::new(Bomb)));
-            r.grounder("bad-factory", |_: crate::registry::NoKeys, _| {
-                panic!("factory exploded")
-            });
-            r.rule(|_| panic!("rule exploded"));
-        }
-        // SAFETY: a live registrar.
-        assert_eq!(unsafe { __register(&mut raw, reg) }, STATUS_OK);
-        let reg = raw.into_registry();
-        let ctx = BuildContext::new(".", 0);
-        let cfg = crate::config::SlotConfig::new(crate::Slot::Grounder, "bomb", toml::Table::new());
-        let g = reg.build_grounder(&cfg, &ctx).unwrap();
-        assert_eq!(g.info().kind, "bomb");
-        let mut cam = crate::testkit::FakeCamera::new(crate::testkit::FakeWorld::number_cubes());
-        let frame = cam.capture().await.unwrap();
-        let e = g
-            .segment(&frame, &GroundQuery::default())
-            .await
-            .unwrap_err();
-        assert_eq!(e.kind(), ErrorKind::Unexpected);
-        assert!(e.to_string().contains("segment exploded"), "{e}");
-        let cfg = crate::config::SlotConfig::new(
-            crate::Slot::Grounder,
-            "bad-factory",
-            toml::Table::new(),
-        );
-        let e = reg.build_grounder(&cfg, &ctx).err().unwrap();
-        assert!(e.to_string().contains("factory exploded"), "{e}");
-        let mut full = Registry::new();
-        crate::testkit::register(&mut full);
-        full.merge(reg).unwrap();
-        let stack = crate::config::StackConfig::parse(
-            "[planner]\nkind = \"scripted\"\nsteps = []\n[grounder]\nkind = \"bomb\"\n[tracker]\nkind = \"fake\"\n[policy]\nkind = \"scripted\"\n[arm]\nkind = \"recording\"\n[camera]\nkind = \"fake\"\n",
-            "t.toml",
-            std::path::PathBuf::from("."),
-        )
-        .unwrap();
-        let e = full.validate(&stack).unwrap_err();
-        assert_eq!(e.kind(), ErrorKind::Unexpected);
-        assert!(e.to_string().contains("rule exploded"), "{e}");
     }
 }

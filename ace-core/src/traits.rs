@@ -1,7 +1,7 @@
 //! The traits a backend implements. All are dyn-compatible: the engine holds trait objects chosen
 //! at run time from the config.
 //!
-//! Each method's `# Behavior` section is its contract; the suites in `testkit::behavior` check it.
+//! Each method's `# Behavior` section is its contract; the suites in `ace_testkit::behavior` check it.
 //! Blocking work (serial I/O, physics, model inference) belongs on a backend-owned thread or
 //! `spawn_blocking`, never on the async executor.
 

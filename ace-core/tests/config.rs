@@ -31,7 +31,7 @@ save_frames = false
 
 fn registry() -> Registry {
     let mut r = Registry::new();
-    ace_core::testkit::register(&mut r);
+    ace_testkit::register(&mut r);
     r
 }
 

@@ -2,13 +2,13 @@
 
 use std::time::Duration;
 
-use ace_core::testkit::{
-    FakeWorld, PlannerCall, RecordingArm, ScriptedApprover, ScriptedPlanner, TransferFault,
-    fake_stack, plan, step,
-};
 use ace_core::{
     Correction, Decision, Delta, Engine, EngineConfig, ErrorKind, EventKind, Outcome, PixelPoint,
     ReplanScope, TaskId, TaskStatus, Verdict,
+};
+use ace_testkit::{
+    FakeWorld, PlannerCall, RecordingArm, ScriptedApprover, ScriptedPlanner, TransferFault,
+    fake_stack, plan, step,
 };
 
 fn cfg() -> EngineConfig {
@@ -425,7 +425,7 @@ async fn dropped_frames_are_retried_and_reviewer_abort_ends_the_task() {
         RecordingArm::new(Some(world.clone())),
         cfg(),
     );
-    stack.camera = Box::new(ace_core::testkit::FakeCamera::new(world.clone()).drop_frame(2));
+    stack.camera = Box::new(ace_testkit::FakeCamera::new(world.clone()).drop_frame(2));
     let mut engine = Engine::new(stack);
     let s = engine.run(TaskId::new("abort"), "x").await.unwrap();
     match s.status {

@@ -7,11 +7,11 @@ use std::process::{Command, Stdio};
 
 use ace_core::memory::RunOrigin;
 use ace_core::memory::{Memory, RunDirStore};
-use ace_core::testkit::{FakeWorld, RecordingArm, ScriptedPlanner, fake_stack, plan, step};
 use ace_core::{
     Approver, BackendInfo, Engine, EngineConfig, EventKind, MemoryStore, Proposal, Record, TaskId,
     Verdict,
 };
+use ace_testkit::{FakeWorld, RecordingArm, ScriptedPlanner, fake_stack, plan, step};
 
 const CHILD_ENV: &str = "ACE_RESUME_TEST_RUN_DIR";
 const READY: &str = "ACE-CHILD-REVIEWING-STEP-3";

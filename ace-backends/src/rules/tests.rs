@@ -1057,7 +1057,7 @@ fn unsupported_instruction_is_an_error_in_replan_too() {
 fn registers_with_a_typed_config() {
     let mut r = Registry::new();
     register(&mut r);
-    ace_core::testkit::register(&mut r);
+    ace_testkit::register(&mut r);
     assert!(
         r.kinds(ace_core::Slot::Planner)
             .contains(&"rules".to_string())

@@ -1,7 +1,7 @@
-//! The shared behavior suites of `ace_core::testkit::behavior`, run on this package's backends —
+//! The shared behavior suites of `ace_testkit::behavior`, run on this package's backends —
 //! what a lab's CI runs on its own.
 
-use ace_core::testkit::behavior;
+use ace_testkit::behavior;
 use ace_core::{Frame, GroundQuery, Grounder, TargetKind};
 use custom_backend::{ColourCubesConfig, ColourCubesGrounder, CubeColour, ZoneColour};
 

@@ -3,12 +3,12 @@
 //! Each function takes the backend under test and panics with a message naming the contract it
 //! broke. Call them from your own `#[tokio::test]`s.
 
-use crate::error::ErrorKind;
-use crate::frame::Frame;
-use crate::joints::JointCommand;
-use crate::mask::GoalMask;
-use crate::memory::{DialogueTurn, Record, Speaker, TaskId};
-use crate::traits::{
+use ace_core::error::ErrorKind;
+use ace_core::frame::Frame;
+use ace_core::joints::JointCommand;
+use ace_core::mask::GoalMask;
+use ace_core::memory::{DialogueTurn, Record, Speaker, TaskId};
+use ace_core::traits::{
     Approver, Arm, Camera, GroundQuery, Grounder, MemoryStore, PlanRequest, Planner, PolicyInput,
     Proposal, Track, Tracker, VaPolicy, Verdict,
 };
@@ -123,17 +123,18 @@ pub async fn camera(camera: &mut dyn Camera) -> Frame {
     b
 }
 
+/// A query by text alone, like the engine's default (the rest of the fields at their defaults).
+fn text_query(text: &str) -> GroundQuery {
+    let mut q = GroundQuery::default();
+    q.text = text.into();
+    q
+}
+
 /// The `Grounder` contract on a frame: masks sized like the frame, scores in [0, 1] sorted
 /// descending; a query for something absent gives an empty list, not an error.
 pub async fn grounder(grounder: &dyn Grounder, frame: &Frame, present: &str) {
     let cands = grounder
-        .segment(
-            frame,
-            &GroundQuery {
-                text: present.into(),
-                ..Default::default()
-            },
-        )
+        .segment(frame, &text_query(present))
         .await
         .expect("segment");
     assert!(!cands.is_empty(), "`{present}` should be found");
@@ -154,13 +155,7 @@ pub async fn grounder(grounder: &dyn Grounder, frame: &Frame, present: &str) {
         "candidates must be sorted by score"
     );
     let none = grounder
-        .segment(
-            frame,
-            &GroundQuery {
-                text: "a purple elephant".into(),
-                ..Default::default()
-            },
-        )
+        .segment(frame, &text_query("a purple elephant"))
         .await
         .expect("a query with no match must not be an error");
     assert!(
@@ -203,6 +198,7 @@ pub async fn tracker(tracker: &mut dyn Tracker, frame: &Frame, mask: &GoalMask) 
             assert_eq!(m.place(), mask.place(), "the place region must be kept");
         }
         Track::Lost => panic!("an object that did not move must not be lost"),
+        other => panic!("unexpected track {other:?} of an object that did not move"),
     }
 }
 
@@ -243,7 +239,7 @@ pub async fn policy(
     policy: &mut dyn VaPolicy,
     input: &PolicyInput<'_>,
     max_chunks: usize,
-) -> Vec<crate::joints::ActionChunk> {
+) -> Vec<ace_core::joints::ActionChunk> {
     let joints = input.arm.joints.len();
     policy.reset().await.expect("reset");
     policy.reset().await.expect("reset must be idempotent");
@@ -251,7 +247,7 @@ pub async fn policy(
     let mut executed = 0;
     loop {
         let chunk = policy
-            .act(&PolicyInput { executed, ..*input })
+            .act(&(*input).with_executed(executed))
             .await
             .expect("act");
         assert!(
@@ -284,10 +280,7 @@ pub async fn policy(
     }
     policy.reset().await.expect("reset after a primitive");
     let again = policy
-        .act(&PolicyInput {
-            executed: 0,
-            ..*input
-        })
+        .act(&(*input).with_executed(0))
         .await
         .expect("act after reset");
     assert_eq!(
@@ -320,10 +313,8 @@ pub async fn planner(planner: &dyn Planner, req: &PlanRequest, impossible: &str)
             );
         }
     }
-    let bad = PlanRequest {
-        instruction: impossible.into(),
-        ..req.clone()
-    };
+    let mut bad = req.clone();
+    bad.instruction = impossible.into();
     match planner.plan(&bad).await {
         Ok(p) => panic!(
             "`{impossible}` must be an error, got a plan of {} steps",
@@ -348,7 +339,7 @@ pub async fn approver(approver: &dyn Approver, proposal: &Proposal) -> Verdict {
             "an approver that is not human must approve, got {v:?}"
         );
     }
-    if let Verdict::Correct(crate::traits::Correction::Mask(m)) = &v {
+    if let Verdict::Correct(ace_core::traits::Correction::Mask(m)) = &v {
         assert_eq!(
             m.size(),
             proposal.mask.size(),

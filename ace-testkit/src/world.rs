@@ -4,7 +4,7 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 
-use crate::mask::{BBox, BinaryMask, PixelPoint};
+use ace_core::mask::{BBox, BinaryMask, PixelPoint};
 
 /// One square object in the fake world.
 #[derive(Debug, Clone, PartialEq)]

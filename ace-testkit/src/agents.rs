@@ -6,12 +6,12 @@ use std::sync::{Arc, Mutex};
 use async_trait::async_trait;
 
 use super::world::FakeWorld;
-use crate::error::{Error, Result};
-use crate::outcome::ReplanScope;
-use crate::traits::{
+use ace_core::error::{Error, Result};
+use ace_core::outcome::ReplanScope;
+use ace_core::traits::{
     Approver, BackendInfo, Delta, Plan, PlanRequest, Planner, Proposal, ReplanRequest, Verdict,
 };
-use crate::workflow::{ObjectQuery, PlaceSpec, SubGoal};
+use ace_core::workflow::{ObjectQuery, PlaceSpec, SubGoal};
 
 /// What a [`ScriptedPlanner`] was asked.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,10 +54,7 @@ pub fn step(id: &str, pick: &str, zone: &str) -> SubGoal {
 
 /// A plan of steps.
 pub fn plan(steps: Vec<SubGoal>) -> Plan {
-    Plan {
-        steps,
-        message: None,
-    }
+    Plan::new(steps)
 }
 
 impl ScriptedPlanner {
@@ -178,6 +175,7 @@ impl Approver for ScriptedApprover {
                 Verdict::Correct(_) => "correct",
                 Verdict::Reject { .. } => "reject",
                 Verdict::Abort { .. } => "abort",
+                _ => "other",
             };
             w.log(format!("{name} {}", proposal.step.id));
         }

@@ -1,13 +1,12 @@
 //! The whole loop in MuJoCo with a scripted plan: grounding, review, tracking, mask-ik,
 //! verification and recovery against real physics and rendering.
-#![cfg(all(feature = "mujoco", feature = "sim-oracle", feature = "mask-ik"))]
 
 use std::path::PathBuf;
 
-use ace_core::testkit::{ScriptedPlanner, plan};
 use ace_core::{
     BuildContext, Engine, EventKind, ObjectQuery, PlaceSpec, Registry, StackConfig, SubGoal, TaskId,
 };
+use ace_testkit::{ScriptedPlanner, plan};
 
 fn stack_toml(extra_arm: &str, approval: &str) -> String {
     let scene = concat!(

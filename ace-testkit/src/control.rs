@@ -6,10 +6,10 @@ use std::time::Duration;
 use async_trait::async_trait;
 
 use super::world::{FakeWorld, Transfer};
-use crate::error::{Error, ErrorKind, Result};
-use crate::joints::{ActionChunk, JointCommand, JointLimits, JointState};
-use crate::mask::MaskRole;
-use crate::traits::{Arm, ArmInfo, BackendInfo, PolicyInput, VaPolicy};
+use ace_core::error::{Error, ErrorKind, Result};
+use ace_core::joints::{ActionChunk, JointCommand, JointLimits, JointState};
+use ace_core::mask::MaskRole;
+use ace_core::traits::{Arm, ArmInfo, BackendInfo, PolicyInput, VaPolicy};
 
 /// A policy that emits a fixed-length chunk per primitive and tells the fake world what the
 /// pick-and-place should do; the fake arm carries it out on the chunk's last command.
@@ -138,13 +138,7 @@ impl RecordingArm {
                 velocities: None,
                 timestamp: Duration::ZERO,
             },
-            info: ArmInfo {
-                kind: "recording".into(),
-                joints,
-                has_gripper: true,
-                control_period: Duration::from_millis(33),
-                realtime: false,
-            },
+            info: ArmInfo::new("recording", joints, true, Duration::from_millis(33), false),
             connected: false,
             record: Arc::new(Mutex::new(ArmRecord::default())),
             world,

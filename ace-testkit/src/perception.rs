@@ -6,11 +6,11 @@ use std::time::Duration;
 use async_trait::async_trait;
 
 use super::world::FakeWorld;
-use crate::error::{Error, ErrorKind, Result};
-use crate::frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
-use crate::mask::{BinaryMask, GoalMask, MaskRole};
-use crate::memory::ObjectRecord;
-use crate::traits::{
+use ace_core::error::{Error, ErrorKind, Result};
+use ace_core::frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
+use ace_core::mask::{BinaryMask, GoalMask, MaskRole};
+use ace_core::memory::ObjectRecord;
+use ace_core::traits::{
     BackendInfo, Camera, Candidate, Capability, GroundQuery, Grounder, TargetKind, Track, Tracker,
 };
 
@@ -56,7 +56,8 @@ impl Camera for FakeCamera {
             return Err(Error::perception("frame dropped").temporary());
         }
         let (w, h) = (s.width, s.height);
-        let mut rgb = image::RgbImage::from_pixel(w, h, image::Rgb([30, 30, 30]));
+        let mut rgb =
+            ace_core::image::RgbImage::from_pixel(w, h, ace_core::image::Rgb([30, 30, 30]));
         let mut ids = vec![0u32; (w * h) as usize];
         let mut labels = BTreeMap::new();
         for (i, o) in s.objects.iter().enumerate().filter(|(_, o)| o.visible) {
@@ -66,7 +67,7 @@ impl Camera for FakeCamera {
             for y in 0..h {
                 for x in 0..w {
                     if m.get(x, y) {
-                        rgb.put_pixel(x, y, image::Rgb(o.rgb));
+                        rgb.put_pixel(x, y, ace_core::image::Rgb(o.rgb));
                         ids[(y * w + x) as usize] = id;
                     }
                 }
@@ -131,12 +132,11 @@ impl Grounder for FakeGrounder {
                     .iter()
                     .filter(|z| z.name.eq_ignore_ascii_case(&query.text))
                 {
-                    out.push(Candidate {
-                        mask: BinaryMask::rect(w, h, z.rect),
-                        score: 1.0,
-                        label: z.name.clone(),
-                        object_id: None,
-                    });
+                    out.push(Candidate::new(
+                        BinaryMask::rect(w, h, z.rect),
+                        1.0,
+                        z.name.clone(),
+                    ));
                 }
             }
             TargetKind::Object => {
@@ -149,14 +149,21 @@ impl Grounder for FakeGrounder {
                         .any(|p| o.mask(w, h).get(p.x as u32, p.y as u32));
                     let by_id = query.object_id.as_deref() == Some(o.id.as_str());
                     if by_point || by_id || matches(&query.text, &names) {
-                        out.push(Candidate {
-                            mask: o.mask(w, h),
-                            score: if by_point { 1.0 } else { 0.9 },
-                            label: o.label.clone(),
-                            object_id: Some(o.id.clone()),
-                        });
+                        out.push(
+                            Candidate::new(
+                                o.mask(w, h),
+                                if by_point { 1.0 } else { 0.9 },
+                                o.label.clone(),
+                            )
+                            .with_object_id(o.id.clone()),
+                        );
                     }
                 }
+            }
+            other => {
+                return Err(Error::unsupported(format!(
+                    "the fake grounder grounds objects and zones, not {other:?}"
+                )));
             }
         }
         out.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -182,7 +189,7 @@ impl Grounder for FakeGrounder {
         out.extend(s.zones.iter().map(|z| ObjectRecord {
             id: z.name.replace(' ', "_"),
             name: z.name.clone(),
-            kind: crate::memory::ObjectKind::Zone,
+            kind: ace_core::memory::ObjectKind::Zone,
             ..Default::default()
         }));
         Ok(out)
@@ -208,13 +215,13 @@ impl Grounder for FixedMaskGrounder {
         let mask = match query.target {
             TargetKind::Object => self.object.clone(),
             TargetKind::Zone => self.zone.clone(),
+            other => {
+                return Err(Error::unsupported(format!(
+                    "the fixed-mask grounder has masks for objects and zones, not {other:?}"
+                )));
+            }
         };
-        Ok(vec![Candidate {
-            mask,
-            score: 1.0,
-            label: query.text.clone(),
-            object_id: None,
-        }])
+        Ok(vec![Candidate::new(mask, 1.0, query.text.clone())])
     }
 }
 

@@ -2,7 +2,10 @@
 //! behavior suites every backend should pass.
 //!
 //! Everything here is for tests: labs use it to test their own backends and engines without
-//! hardware or a simulator. Nothing in it is a backend to run a robot with.
+//! hardware or a simulator. Nothing in it is a backend to run a robot with. A separate crate (as
+//! tower and tokio ship `-test` crates), so ace-core has no test-only feature: a lab adds
+//! `ace-testkit` to its `[dev-dependencies]` beside `ace-core`.
+#![deny(missing_docs)]
 
 mod agents;
 pub mod behavior;
@@ -17,10 +20,10 @@ pub use control::{ArmRecord, RecordingArm, ScriptedPolicy};
 pub use perception::{FakeCamera, FakeGrounder, FakeTracker, FixedMaskGrounder};
 pub use world::{FakeObject, FakeWorld, FakeZone, TransferFault, WorldState};
 
-use crate::config::EngineConfig;
-use crate::memory::InMemoryStore;
-use crate::registry::{BuildContext, NoKeys, Registry, SharedKey, Stack};
-use crate::traits::{Approver, Planner};
+use ace_core::config::EngineConfig;
+use ace_core::memory::InMemoryStore;
+use ace_core::registry::{BuildContext, NoKeys, Registry, SharedKey, Stack};
+use ace_core::traits::{Approver, Planner};
 
 /// A stack over a fake world: fake camera, grounder and tracker, scripted policy, recording arm,
 /// in-memory journal; planner and approver as given.
@@ -75,7 +78,7 @@ pub struct ScriptedPlannerConfig {
 /// shared through the [`BuildContext`] (the number-cubes world).
 pub fn register(r: &mut Registry) {
     const WORLD: SharedKey<FakeWorld> = SharedKey::new("testkit-world");
-    fn world(ctx: &BuildContext) -> crate::Result<FakeWorld> {
+    fn world(ctx: &BuildContext) -> ace_core::Result<FakeWorld> {
         Ok((*ctx.shared(&WORLD, || Ok(FakeWorld::number_cubes()))?).clone())
     }
     r.planner("scripted", |c: ScriptedPlannerConfig, _| {

@@ -1,9 +1,8 @@
 //! The rules planner driving the real engine over the testkit's fake number-cubes world.
-#![cfg(feature = "rules")]
 
 use ace_backends::rules::{RulesConfig, RulesPlanner};
-use ace_core::testkit::{FakeWorld, RecordingArm, ScriptedApprover, TransferFault, fake_stack};
 use ace_core::{Engine, EngineConfig, EventKind, RunSummary, TaskId};
+use ace_testkit::{FakeWorld, RecordingArm, ScriptedApprover, TransferFault, fake_stack};
 
 fn cfg() -> EngineConfig {
     EngineConfig {

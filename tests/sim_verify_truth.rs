@@ -5,16 +5,15 @@
 //!
 //! The short run is part of the default tests; `-- --ignored` runs 12 episodes for the table in
 //! docs/benchmarks.md.
-#![cfg(all(feature = "mujoco", feature = "sim-oracle", feature = "mask-ik"))]
 
 use std::path::PathBuf;
 
 use ace_backends::sim::sim_world;
-use ace_core::testkit::{ScriptedPlanner, plan};
 use ace_core::{
     BuildContext, Engine, EventKind, ObjectQuery, Outcome, PlaceSpec, Registry, StackConfig,
     SubGoal, TaskId,
 };
+use ace_testkit::{ScriptedPlanner, plan};
 
 fn stack(seed_cubes: &str) -> String {
     let scene = concat!(

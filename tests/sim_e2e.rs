@@ -1,19 +1,13 @@
 //! The embedded default stack end to end in MuJoCo: the paper's two tasks on several seeds,
 //! and recovery from injected faults, noisy grounding and human feedback.
-#![cfg(all(
-    feature = "mujoco",
-    feature = "sim-oracle",
-    feature = "mask-ik",
-    feature = "rules"
-))]
 
 use ace_backends::sim::{SimTruth, sim_world};
 use ace_backends::sim_oracle::names::canonical_zone;
-use ace_core::testkit::ScriptedApprover;
 use ace_core::{
     BuildContext, Decision, Engine, Event, EventKind, Registry, RunSummary, Slot, StackConfig,
     TaskId, Verdict,
 };
+use ace_testkit::ScriptedApprover;
 
 fn config(name: &str) -> StackConfig {
     let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
