@@ -293,6 +293,40 @@ async fn approval_on_means_no_send_before_approval() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn a_mask_of_the_wrong_size_is_a_bug_not_retried_and_nothing_moves() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone()));
+    let record = arm.record();
+    let mut stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        ScriptedApprover::new(None, []),
+        arm,
+        cfg(),
+    );
+    let square = ace_core::BinaryMask::from_bools(10, 10, &[true; 100]).unwrap();
+    stack.grounder = Box::new(ace_testkit::FixedMaskGrounder {
+        object: square.clone(),
+        zone: square,
+    });
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("bad-size"), "x").await.unwrap();
+    match &s.status {
+        TaskStatus::Aborted { reason } => {
+            assert!(reason.contains("contract violation"), "{reason}")
+        }
+        other => panic!("expected abort, got {other:?}"),
+    }
+    assert_eq!(decisions(&mut events), ["abort"], "no retry, no replan");
+    assert_eq!(
+        s.reports[0].outcome.fault_kind(),
+        Some(ErrorKind::Unexpected)
+    );
+    assert!(record.lock().unwrap().sent.is_empty(), "nothing moved");
+}
+
+#[tokio::test(start_paused = true)]
 async fn hardware_fault_aborts_with_the_arm_stopped() {
     let world = FakeWorld::number_cubes();
     let arm = RecordingArm::new(Some(world.clone())).fail_on_send(3, ErrorKind::HardwareFault);

@@ -66,11 +66,13 @@ struct Executed {
     lost: bool,
 }
 
+/// A mask of another size than the frame is a grounder bug (a broken contract), not a perception
+/// miss: `Unexpected`, so the engine aborts instead of retrying and replanning around it.
 fn check_sizes(frame: &Frame, cands: &[Candidate], what: &str) -> Result<()> {
     for c in cands {
         if c.mask.size() != frame.size() {
-            return Err(Error::perception(format!(
-                "grounder returned a {}×{} mask for {what} on a {}×{} frame",
+            return Err(Error::unexpected(format!(
+                "contract violation: the grounder returned a {}×{} mask for {what} on a {}×{} frame",
                 c.mask.width(),
                 c.mask.height(),
                 frame.size().0,
