@@ -7,11 +7,14 @@
 //! exit path — success, error, abort, cancellation and panic — by the supervisor in
 //! [`Engine::run`], which outlives the task that does the work.
 
+mod artifacts;
+mod control;
 mod decide;
 mod events;
 mod perception;
 pub mod place;
 mod recheck;
+mod review;
 mod step;
 
 use std::collections::BTreeMap;

@@ -1,17 +1,20 @@
-//! One step attempt: `Ground → Review → Track → Execute → Verify`.
+//! One step attempt, the paper's loop for one sub-goal: `Ground → Review → Track → Execute →
+//! Verify`. Grounding, the place geometry call and verification are here; the review rounds are
+//! in `review.rs`, the control loop (on its narrow `Control` inputs) in `control.rs`, and what a
+//! step writes to memory beside its records (appearance crops, masks, overlays) in
+//! `artifacts.rs`.
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use super::{Run, place, spawn_child};
-use crate::error::{Error, ErrorKind, Result};
+use super::control::{Control, Executed};
+use super::{Run, place};
+use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::mask::{BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
-use crate::memory::{AppearanceRef, ObjectRecord, Placement, Record};
+use crate::memory::{Placement, Record};
 use crate::outcome::Outcome;
-use crate::traits::{
-    Candidate, Correction, GroundQuery, PolicyInput, Proposal, TargetKind, Track, Verdict,
-};
+use crate::traits::{Candidate, GroundQuery, TargetKind, Track};
 use crate::workflow::{ObjectId, ObjectQuery, PlaceSpec, SubGoal};
 
 use super::events::EventKind;
@@ -35,7 +38,7 @@ pub(crate) struct Evidence {
     pub(crate) placement: Option<Placement>,
 }
 
-struct Grounded {
+pub(super) struct Grounded {
     mask: GoalMask,
     /// The whole place footprint (the mask's place region loses the pixels it shares with the
     /// pick region; verification needs all of it).
@@ -48,7 +51,7 @@ struct Grounded {
     zone: Option<String>,
 }
 
-enum Reviewed {
+pub(super) enum Reviewed {
     /// The mask, the footprint, and whether the person moved the place target.
     Approved(GoalMask, BinaryMask, bool),
     Rejected(String),
@@ -59,11 +62,6 @@ fn zone_of(spec: &PlaceSpec) -> Option<String> {
         PlaceSpec::Zone { name } => Some(name.clone()),
         _ => None,
     }
-}
-
-struct Executed {
-    ticks: u32,
-    lost: bool,
 }
 
 /// A mask of another size than the frame is a grounder bug (a broken contract), not a perception
@@ -154,7 +152,13 @@ impl Run {
             mask: grounded.mask.clone(),
         })
         .await?;
-        self.remember_object(&grounded, &frame).await?;
+        self.remember_object(
+            grounded.mask.pick(),
+            grounded.object_id.as_ref(),
+            &grounded.label,
+            &frame,
+        )
+        .await?;
         let artifact = self
             .save_mask(&goal.id, attempt, "ground", &grounded.mask, &frame)
             .await?;
@@ -356,212 +360,7 @@ impl Run {
         }
     }
 
-    /// Keeps the pick object's identity, region and an appearance reference in task memory.
-    async fn remember_object(&mut self, g: &Grounded, frame: &Frame) -> Result<()> {
-        let region = g.mask.pick();
-        let id = g
-            .object_id
-            .clone()
-            .unwrap_or_else(|| g.label.trim().to_lowercase().replace(' ', "_"));
-        let mut object = self.mem.objects.get(&id).cloned().unwrap_or(ObjectRecord {
-            id: id.clone(),
-            name: g.label.clone(),
-            ..Default::default()
-        });
-        object.position = region.centroid();
-        object.last_mask = Some(region.clone());
-        self.commit(Record::ObjectUpserted { object }).await?;
-        let mean_rgb = mean_colour(frame, &region);
-        let artifact = match region.bbox() {
-            Some(b) => {
-                let crop = image::imageops::crop_imm(&frame.rgb, b.x0, b.y0, b.width(), b.height())
-                    .to_image();
-                let png = encode_png(&crop)?;
-                let name = format!("appearance/{id}-{}.png", frame.sequence);
-                self.parts
-                    .store
-                    .put_artifact(&self.task, &name, &png)
-                    .await?
-            }
-            None => None,
-        };
-        self.commit(Record::AppearanceStored {
-            appearance: AppearanceRef {
-                object_id: id,
-                frame_id: frame.sequence,
-                artifact,
-                mean_rgb,
-            },
-        })
-        .await
-    }
-
-    async fn save_mask(
-        &self,
-        step: &str,
-        attempt: u32,
-        tag: &str,
-        mask: &GoalMask,
-        frame: &Frame,
-    ) -> Result<Option<String>> {
-        let store = &self.parts.store;
-        let base = format!("{step}-a{attempt}-{tag}");
-        let path = store
-            .put_artifact(&self.task, &format!("masks/{base}.png"), &mask.to_png()?)
-            .await?;
-        if self.parts.config.save_frames {
-            let overlay = mask.overlay(&frame.rgb)?;
-            store
-                .put_artifact(
-                    &self.task,
-                    &format!("overlays/{base}.png"),
-                    &encode_png(&overlay)?,
-                )
-                .await?;
-        }
-        Ok(path)
-    }
-
-    async fn review(
-        &mut self,
-        goal: &SubGoal,
-        mut mask: GoalMask,
-        mut footprint: BinaryMask,
-        frame: Arc<Frame>,
-        attempt: u32,
-        object_id: &mut Option<ObjectId>,
-    ) -> Result<Reviewed> {
-        let mut place_edited = false;
-        for round in 1..=self.parts.config.max_review_rounds {
-            self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
-            let proposal = Proposal {
-                step: goal.clone(),
-                mask: mask.clone(),
-                frame: frame.clone(),
-                attempt,
-                round,
-            };
-            let approver = self.parts.approver.clone();
-            let child = spawn_child(async move { approver.review(&proposal).await });
-            let verdict = tokio::select! {
-                v = child.join() => v??,
-                _ = self.cancel.cancelled() => {
-                    return Err(Error::new(ErrorKind::Cancelled, "cancelled during review"));
-                }
-            };
-            let (name, feedback) = match &verdict {
-                Verdict::Approve => ("approve", None),
-                Verdict::Correct(_) => ("correct", None),
-                Verdict::Reject { feedback } => ("reject", Some(feedback.clone())),
-                Verdict::Abort { reason } => ("abort", Some(reason.clone())),
-            };
-            self.emit(
-                Some(&goal.id),
-                EventKind::Reviewed {
-                    verdict: name.into(),
-                    feedback,
-                },
-            );
-            match verdict {
-                Verdict::Approve => {
-                    self.approvals += 1;
-                    return Ok(Reviewed::Approved(mask, footprint, place_edited));
-                }
-                Verdict::Reject { feedback } => {
-                    self.rejections += 1;
-                    return Ok(Reviewed::Rejected(feedback));
-                }
-                Verdict::Abort { reason } => {
-                    return Err(Error::new(
-                        ErrorKind::Cancelled,
-                        format!("aborted by the reviewer: {reason}"),
-                    ));
-                }
-                Verdict::Correct(Correction::Mask(m)) => {
-                    self.corrections += 1;
-                    if m.size() != frame.size() {
-                        tracing::warn!(
-                            "corrected mask is {}×{}, the frame {}×{}; asking again",
-                            m.width(),
-                            m.height(),
-                            frame.size().0,
-                            frame.size().1
-                        );
-                        continue;
-                    }
-                    let m = m.with_meta(Provenance::HumanEdit, 1.0, frame.sequence);
-                    self.commit(Record::MaskSet {
-                        step_id: goal.id.clone(),
-                        mask: m.clone(),
-                    })
-                    .await?;
-                    // A mask the human drew is their approval.
-                    self.approvals += 1;
-                    let drawn = m.place();
-                    return Ok(Reviewed::Approved(m, drawn, true));
-                }
-                Verdict::Correct(Correction::Points { pick, place }) => {
-                    self.corrections += 1;
-                    place_edited |= place.is_some();
-                    let pick_region = match pick {
-                        Some(p) => {
-                            let q = GroundQuery {
-                                text: goal.pick.text.clone(),
-                                target: TargetKind::Object,
-                                points: vec![p],
-                                object_id: None,
-                            };
-                            let cands = self.segment(&frame, q).await?;
-                            let hit = cands
-                                .iter()
-                                .position(|c| c.mask.get(p.x as u32, p.y as u32));
-                            let chosen = match hit {
-                                Some(i) => Some(cands[i].clone()),
-                                None => choose(cands, None, None),
-                            };
-                            match chosen {
-                                // The click names the object: its identity replaces the old one.
-                                Some(c) => {
-                                    *object_id = c.object_id.clone().or(object_id.take());
-                                    c.mask
-                                }
-                                None => mask.pick(),
-                            }
-                        }
-                        None => mask.pick(),
-                    };
-                    let target = place.or_else(|| footprint.centroid()).ok_or_else(|| {
-                        Error::perception("the corrected mask has no place region")
-                    })?;
-                    footprint = pick_region.moved_to(target)?;
-                    mask = GoalMask::compose(&pick_region, target)?.with_meta(
-                        Provenance::HumanEdit,
-                        1.0,
-                        frame.sequence,
-                    );
-                    self.commit(Record::MaskSet {
-                        step_id: goal.id.clone(),
-                        mask: mask.clone(),
-                    })
-                    .await?;
-                    self.save_mask(
-                        &goal.id,
-                        attempt,
-                        &format!("corrected-r{round}"),
-                        &mask,
-                        &frame,
-                    )
-                    .await?;
-                }
-            }
-        }
-        Ok(Reviewed::Rejected(format!(
-            "no agreement on the mask after {} review rounds",
-            self.parts.config.max_review_rounds
-        )))
-    }
-
-    /// Control: the policy's chunks, receding horizon, on their own task.
+    /// Control, on the narrow [`Control`] inputs.
     async fn execute(
         &mut self,
         step_id: &str,
@@ -569,102 +368,14 @@ impl Run {
         mask: GoalMask,
         lockstep: bool,
     ) -> Result<Executed> {
-        let parts = self.parts.clone();
-        let perception = self.perception.clone();
-        let emitter = self.emitter();
-        let step_id = step_id.to_string();
-        let cancel = self.cancel.clone();
-        let child = spawn_child(async move {
-            let cfg = &parts.config;
-            let arm_info = &parts.arm_info;
-            let mut policy = parts.policy.lock().await;
-            policy.reset().await?;
-            let (mut frame, mut mask) = (frame, mask);
-            let mut ticks = 0u32;
-            let mut lost = 0u32;
-            let mut tracked = true;
-            let mut executed = 0usize;
-            loop {
-                let joints = parts.arm.lock().await.observe().await?;
-                let chunk = policy
-                    .act(&PolicyInput {
-                        frame: &frame,
-                        joints: &joints,
-                        mask: &mask,
-                        arm: arm_info,
-                        executed,
-                    })
-                    .await?;
-                if chunk.actions.is_empty() {
-                    if chunk.done_hint {
-                        break;
-                    }
-                    return Err(Error::backend("the policy returned an empty action chunk")
-                        .with_operation("VaPolicy::act"));
-                }
-                let n = chunk.actions.len().min(cfg.execute_horizon as usize);
-                executed = n;
-                let done = chunk.done_hint && n == chunk.actions.len();
-                let mut clamped = false;
-                for action in &chunk.actions[..n] {
-                    if cancel.is_cancelled() {
-                        return Err(Error::new(
-                            ErrorKind::Cancelled,
-                            "cancelled during execution",
-                        ));
-                    }
-                    let sent = parts.arm.lock().await.send(action).await?;
-                    clamped |= sent != *action;
-                    ticks += 1;
-                    let latest = if lockstep {
-                        if ticks.is_multiple_of(cfg.track_every) {
-                            Some(perception.step().await?)
-                        } else {
-                            None
-                        }
-                    } else {
-                        perception.latest()
-                    };
-                    if let Some((f, track)) = latest {
-                        frame = f;
-                        match track {
-                            Track::Visible { mask: m } => {
-                                mask = m;
-                                lost = 0;
-                                tracked = true;
-                            }
-                            Track::Lost => {
-                                lost += 1;
-                                tracked = false;
-                                if lost >= cfg.lost_frames {
-                                    return Ok(Executed { ticks, lost: true });
-                                }
-                            }
-                        }
-                    }
-                    if ticks >= cfg.max_ticks {
-                        break;
-                    }
-                }
-                emitter.emit(
-                    Some(&step_id),
-                    EventKind::ChunkExecuted {
-                        actions: n,
-                        ticks,
-                        clamped,
-                        tracked,
-                    },
-                );
-                if done || ticks >= cfg.max_ticks {
-                    break;
-                }
-            }
-            Ok(Executed { ticks, lost: false })
-        });
-        tokio::select! {
-            r = child.join() => r?,
-            _ = self.cancel.cancelled() => Err(Error::new(ErrorKind::Cancelled, "cancelled during execution")),
+        Control {
+            parts: self.parts.clone(),
+            perception: self.perception.clone(),
+            emitter: self.emitter(),
+            cancel: self.cancel.clone(),
         }
+        .execute(step_id, frame, mask, lockstep)
+        .await
     }
 
     /// Verification: where is the object now? In its zone (zone steps), or over the place
@@ -746,30 +457,4 @@ impl Run {
         );
         Ok((outcome, Some(region)))
     }
-}
-
-fn mean_colour(frame: &Frame, region: &BinaryMask) -> [u8; 3] {
-    let mut sum = [0u64; 3];
-    let mut n = 0u64;
-    if region.size() == frame.size() {
-        for (x, y, px) in frame.rgb.enumerate_pixels() {
-            if region.get(x, y) {
-                for (s, &v) in sum.iter_mut().zip(&px.0) {
-                    *s += v as u64;
-                }
-                n += 1;
-            }
-        }
-    }
-    if n == 0 {
-        return [0; 3];
-    }
-    [(sum[0] / n) as u8, (sum[1] / n) as u8, (sum[2] / n) as u8]
-}
-
-pub(crate) fn encode_png(img: &image::RgbImage) -> Result<Vec<u8>> {
-    let mut out = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
-        .map_err(|e| Error::backend("PNG encoding failed").with_source(e))?;
-    Ok(out)
 }

@@ -1,0 +1,156 @@
+//! Review: the proposed mask shown to the approver (a person, or a stand-in) until it is
+//! approved, corrected (a drawn mask or clicked points, re-grounded) or rejected, within
+//! `max_review_rounds`. Nothing moves before an approval.
+
+use std::sync::Arc;
+
+use super::events::EventKind;
+use super::step::{Reviewed, choose};
+use super::{Run, spawn_child};
+use crate::error::{Error, ErrorKind, Result};
+use crate::frame::Frame;
+use crate::mask::{BinaryMask, GoalMask, Provenance};
+use crate::memory::Record;
+use crate::traits::{Correction, GroundQuery, Proposal, TargetKind, Verdict};
+use crate::workflow::{ObjectId, SubGoal};
+
+impl Run {
+    pub(super) async fn review(
+        &mut self,
+        goal: &SubGoal,
+        mut mask: GoalMask,
+        mut footprint: BinaryMask,
+        frame: Arc<Frame>,
+        attempt: u32,
+        object_id: &mut Option<ObjectId>,
+    ) -> Result<Reviewed> {
+        let mut place_edited = false;
+        for round in 1..=self.parts.config.max_review_rounds {
+            self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
+            let proposal = Proposal {
+                step: goal.clone(),
+                mask: mask.clone(),
+                frame: frame.clone(),
+                attempt,
+                round,
+            };
+            let approver = self.parts.approver.clone();
+            let child = spawn_child(async move { approver.review(&proposal).await });
+            let verdict = tokio::select! {
+                v = child.join() => v??,
+                _ = self.cancel.cancelled() => {
+                    return Err(Error::new(ErrorKind::Cancelled, "cancelled during review"));
+                }
+            };
+            let (name, feedback) = match &verdict {
+                Verdict::Approve => ("approve", None),
+                Verdict::Correct(_) => ("correct", None),
+                Verdict::Reject { feedback } => ("reject", Some(feedback.clone())),
+                Verdict::Abort { reason } => ("abort", Some(reason.clone())),
+            };
+            self.emit(
+                Some(&goal.id),
+                EventKind::Reviewed {
+                    verdict: name.into(),
+                    feedback,
+                },
+            );
+            match verdict {
+                Verdict::Approve => {
+                    self.approvals += 1;
+                    return Ok(Reviewed::Approved(mask, footprint, place_edited));
+                }
+                Verdict::Reject { feedback } => {
+                    self.rejections += 1;
+                    return Ok(Reviewed::Rejected(feedback));
+                }
+                Verdict::Abort { reason } => {
+                    return Err(Error::new(
+                        ErrorKind::Cancelled,
+                        format!("aborted by the reviewer: {reason}"),
+                    ));
+                }
+                Verdict::Correct(Correction::Mask(m)) => {
+                    self.corrections += 1;
+                    if m.size() != frame.size() {
+                        tracing::warn!(
+                            "corrected mask is {}×{}, the frame {}×{}; asking again",
+                            m.width(),
+                            m.height(),
+                            frame.size().0,
+                            frame.size().1
+                        );
+                        continue;
+                    }
+                    let m = m.with_meta(Provenance::HumanEdit, 1.0, frame.sequence);
+                    self.commit(Record::MaskSet {
+                        step_id: goal.id.clone(),
+                        mask: m.clone(),
+                    })
+                    .await?;
+                    // A mask the human drew is their approval.
+                    self.approvals += 1;
+                    let drawn = m.place();
+                    return Ok(Reviewed::Approved(m, drawn, true));
+                }
+                Verdict::Correct(Correction::Points { pick, place }) => {
+                    self.corrections += 1;
+                    place_edited |= place.is_some();
+                    let pick_region = match pick {
+                        Some(p) => {
+                            let q = GroundQuery {
+                                text: goal.pick.text.clone(),
+                                target: TargetKind::Object,
+                                points: vec![p],
+                                object_id: None,
+                            };
+                            let cands = self.segment(&frame, q).await?;
+                            let hit = cands
+                                .iter()
+                                .position(|c| c.mask.get(p.x as u32, p.y as u32));
+                            let chosen = match hit {
+                                Some(i) => Some(cands[i].clone()),
+                                None => choose(cands, None, None),
+                            };
+                            match chosen {
+                                // The click names the object: its identity replaces the old one.
+                                Some(c) => {
+                                    *object_id = c.object_id.clone().or(object_id.take());
+                                    c.mask
+                                }
+                                None => mask.pick(),
+                            }
+                        }
+                        None => mask.pick(),
+                    };
+                    let target = place.or_else(|| footprint.centroid()).ok_or_else(|| {
+                        Error::perception("the corrected mask has no place region")
+                    })?;
+                    footprint = pick_region.moved_to(target)?;
+                    mask = GoalMask::compose(&pick_region, target)?.with_meta(
+                        Provenance::HumanEdit,
+                        1.0,
+                        frame.sequence,
+                    );
+                    self.commit(Record::MaskSet {
+                        step_id: goal.id.clone(),
+                        mask: mask.clone(),
+                    })
+                    .await?;
+                    self.save_mask(
+                        &goal.id,
+                        attempt,
+                        &format!("corrected-r{round}"),
+                        &mask,
+                        &frame,
+                    )
+                    .await?;
+                }
+            }
+        }
+        Ok(Reviewed::Rejected(format!(
+            "no agreement on the mask after {} review rounds",
+            self.parts.config.max_review_rounds
+        )))
+    }
+}
