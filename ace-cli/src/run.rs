@@ -144,17 +144,16 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         Some(world) => {
             let truth = world.truth().await?;
             let mem = ace_core::Memory::replay(&store.load(&summary.task_id).await?);
-            crate::bench::trial::judge(&events, &mem, &truth, summary.success())
+            let checks = crate::bench::tasks::builtin();
+            crate::bench::tasks::judge(&checks, &events, &mem, &truth, summary.success())
         }
         None => None,
     };
     if let Some(g) = &ground_truth {
-        if let (Some(score), Some(target)) = (
-            g.score,
-            ace_backends::rules::formula_target(&summary.instruction),
-        ) {
+        if let Some(score) = g.score {
             out(format!(
-                "score      {score} / 20 (fine-grained, target {target})"
+                "score      {score} / 20 (fine-grained, {})",
+                g.asked
             ));
         }
         out(format!(

@@ -7,6 +7,7 @@
 pub mod bank;
 mod report;
 pub mod score;
+pub mod tasks;
 pub mod trial;
 
 use std::io::BufRead;

@@ -153,7 +153,7 @@ fn standing_pixel(
     Some(ace_core::PixelPoint::new(place.x + dx, place.y + dy))
 }
 
-fn in_zone(truth: &SimTruth, id: &str, zone: &str) -> bool {
+pub(crate) fn in_zone(truth: &SimTruth, id: &str, zone: &str) -> bool {
     match (
         truth.object(id),
         truth
@@ -419,45 +419,16 @@ pub fn formula_score(
 /// What the simulator's ground truth says of a finished task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroundTruth {
+    /// The task family that judged it (`formula`, `retrieval`).
+    pub task: String,
+    /// What the instruction asks, as the family reads it (`target 7`, `below 5 → left`).
+    pub asked: String,
     /// Whether the final scene satisfies the instruction.
     pub satisfied: bool,
     /// Formula tasks: the fine-grained score out of 20.
     pub score: Option<u32>,
     /// Whether the engine's own verdict (succeeded or not) agrees.
     pub agrees: bool,
-}
-
-/// Judges a finished `ace run` against the ground truth, for the two task families; `None`
-/// for instructions outside them.
-pub fn judge(
-    events: &[ace_core::Event],
-    mem: &Memory,
-    truth: &SimTruth,
-    engine_succeeded: bool,
-) -> Option<GroundTruth> {
-    let instruction = &mem.live.instruction;
-    let (satisfied, score) = if let Some(target) = ace_backends::rules::formula_target(instruction)
-    {
-        let fgs = formula_score(events, mem, truth, target);
-        (fgs.equation == 2, Some(fgs.total))
-    } else if let Some(side_of) = ace_backends::rules::retrieval_sides(instruction) {
-        let ok = truth
-            .objects
-            .iter()
-            .filter_map(|o| o.symbol.parse::<i64>().ok().map(|v| (o, v)))
-            .all(|(o, v)| match side_of(v) {
-                Some(side) => in_zone(truth, &o.id, &format!("{side}_area")),
-                None => true,
-            });
-        (ok, None)
-    } else {
-        return None;
-    };
-    Some(GroundTruth {
-        satisfied,
-        score,
-        agrees: satisfied == engine_succeeded,
-    })
 }
 
 /// (step, object the arm went for, verified outcome) of one execution.
