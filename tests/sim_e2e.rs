@@ -196,11 +196,20 @@ async fn an_object_nudged_after_placing_gets_its_mask_repaired() {
 async fn the_oracle_corrects_noisy_masks_before_anything_moves() {
     let mut cfg = config("sim-formula.toml");
     cfg.set_slot(Slot::Approval, "oracle", toml::Table::new());
+    // Shifted zone masks: placements aimed by them would miss the slot. (A wrong object
+    // outranking the right one does not reach review: the engine keeps the identity the plan
+    // names.)
     set(
         &mut cfg,
         Slot::Grounder,
-        "noise.wrong_object_rate",
+        "noise.zone_error_rate",
         toml::Value::Float(0.6),
+    );
+    set(
+        &mut cfg,
+        Slot::Grounder,
+        "noise.zone_shift_px",
+        toml::Value::Integer(14),
     );
     let r = run(&cfg, "make an equation that equals 7", 4, None).await;
     assert!(
@@ -228,7 +237,23 @@ async fn the_oracle_corrects_noisy_masks_before_anything_moves() {
             _ => {}
         }
     }
-    assert!(r.summary.success(), "{:?}", r.summary.status);
+    let trace: Vec<String> = r
+        .events
+        .iter()
+        .filter(|e| {
+            matches!(
+                e.kind,
+                EventKind::Verified { .. } | EventKind::Reviewed { .. } | EventKind::Decided { .. }
+            )
+        })
+        .map(|e| format!("{:?} {:?}", e.step_id, e.kind))
+        .collect();
+    assert!(
+        r.summary.success(),
+        "{:?}\n{}",
+        r.summary.status,
+        trace.join("\n")
+    );
     assert_eq!(equation(&r.truth), Some(7));
 }
 

@@ -4,9 +4,10 @@
 
 use std::sync::Arc;
 
+use ace_core::engine::place;
 use ace_core::{
-    Approver, BackendInfo, Capability, Correction, GroundQuery, MaskRole, PlaceSpec, Proposal,
-    Result, TargetKind, Verdict,
+    Approver, BackendInfo, Capability, Correction, GroundQuery, MaskRole, PixelPoint, PlaceSpec,
+    Proposal, Result, TargetKind, Verdict,
 };
 use async_trait::async_trait;
 use serde::Deserialize;
@@ -34,8 +35,6 @@ pub struct OracleApproverConfig {
     pub mode: OracleMode,
     /// Least IoU of the pick region with the intended object's visible region.
     pub pick_iou: f32,
-    /// Least fraction of the place region inside the intended zone.
-    pub place_inside: f32,
 }
 
 impl Default for OracleApproverConfig {
@@ -43,7 +42,6 @@ impl Default for OracleApproverConfig {
         OracleApproverConfig {
             mode: OracleMode::Correct,
             pick_iou: 0.5,
-            place_inside: 0.6,
         }
     }
 }
@@ -124,9 +122,15 @@ impl Approver for OracleApprover {
                 .find(|z| canonical_zone(&z.name) == canonical_zone(name))
             && let Some(zm) = zone_mask(self.world.as_ref(), frame, z)
         {
-            let place = p.mask.place();
-            let inside = place.intersection_area(&zm)? as f32 / place.area().max(1) as f32;
-            if inside < self.cfg.place_inside {
+            // Where the object would stand: the place region's centroid plus the object's
+            // standing offset, the model the engine places and verifies by. (A footprint
+            // fraction inside the zone is the wrong test: an object standing well inside a slot
+            // shows a footprint that spills over the slot's edge in this view.)
+            let stands = p.mask.place().centroid().map(|c| {
+                let o = place::standing_offset(&pick, frame).unwrap_or(PixelPoint::new(0.0, 0.0));
+                PixelPoint::new(c.x + o.x, c.y + o.y)
+            });
+            if !stands.is_some_and(|s| place::stands_in(&zm, s)) {
                 let why = format!("the place target is not in {}", z.name.replace('_', " "));
                 return Ok(match self.cfg.mode {
                     OracleMode::Correct => match zm.centroid() {

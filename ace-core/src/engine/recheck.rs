@@ -13,7 +13,7 @@ use super::step::{choose, query};
 use super::{Run, place};
 use crate::error::Result;
 use crate::frame::Frame;
-use crate::mask::BinaryMask;
+use crate::mask::{BinaryMask, PixelPoint};
 use crate::memory::{Placement, Record, TaskStatus};
 use crate::traits::{GroundQuery, TargetKind};
 use crate::workflow::SubGoal;
@@ -134,6 +134,17 @@ impl Run {
         let Some(stands) = place::standing_point(region, frame) else {
             return Ok(Some(false));
         };
+        self.point_in_zone(name, frame, stands).await.map(Some)
+    }
+
+    /// Whether a standing point lies in the zone `name` by the majority of `zone_checks`
+    /// independent groundings on `frame`.
+    pub(super) async fn point_in_zone(
+        &self,
+        name: &str,
+        frame: &Frame,
+        stands: PixelPoint,
+    ) -> Result<bool> {
         let n = self.parts.config.zone_checks.max(1);
         let (mut yes, mut no) = (0, 0);
         while yes * 2 <= n && no * 2 < n {
@@ -143,6 +154,6 @@ impl Run {
                 _ => no += 1,
             }
         }
-        Ok(Some(yes * 2 > n))
+        Ok(yes * 2 > n)
     }
 }

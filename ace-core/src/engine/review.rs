@@ -9,7 +9,7 @@ use super::step::{Reviewed, choose};
 use super::{Run, spawn_child};
 use crate::error::{Error, ErrorKind, Result};
 use crate::frame::Frame;
-use crate::mask::{BinaryMask, GoalMask, Provenance};
+use crate::mask::{BinaryMask, GoalMask, PixelPoint, Provenance};
 use crate::memory::Record;
 use crate::traits::{Correction, GroundQuery, Proposal, TargetKind, Verdict};
 use crate::workflow::{ObjectId, SubGoal};
@@ -24,7 +24,7 @@ impl Run {
         attempt: u32,
         object_id: &mut Option<ObjectId>,
     ) -> Result<Reviewed> {
-        let mut place_edited = false;
+        let mut clicked_place = None;
         for round in 1..=self.parts.config.max_review_rounds {
             self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
             let proposal = Proposal {
@@ -58,7 +58,7 @@ impl Run {
             match verdict {
                 Verdict::Approve => {
                     self.approvals += 1;
-                    return Ok(Reviewed::Approved(mask, footprint, place_edited));
+                    return Ok(Reviewed::Approved(mask, footprint, clicked_place));
                 }
                 Verdict::Reject { feedback } => {
                     self.rejections += 1;
@@ -91,11 +91,11 @@ impl Run {
                     // A mask the human drew is their approval.
                     self.approvals += 1;
                     let drawn = m.place();
-                    return Ok(Reviewed::Approved(m, drawn, true));
+                    let at = drawn.centroid();
+                    return Ok(Reviewed::Approved(m, drawn, at));
                 }
                 Verdict::Correct(Correction::Points { pick, place }) => {
                     self.corrections += 1;
-                    place_edited |= place.is_some();
                     let pick_region = match pick {
                         Some(p) => {
                             let q = GroundQuery {
@@ -123,7 +123,16 @@ impl Run {
                         }
                         None => mask.pick(),
                     };
-                    let target = place.or_else(|| footprint.centroid()).ok_or_else(|| {
+                    // A clicked place is where the object should stand: the footprint's
+                    // centroid goes there less the object's standing offset, the model
+                    // placement and verification share (`place::standing_point`).
+                    clicked_place = place.or(clicked_place);
+                    let clicked = place.map(|c| {
+                        let o = super::place::standing_offset(&pick_region, &frame)
+                            .unwrap_or(PixelPoint::new(0.0, 0.0));
+                        PixelPoint::new(c.x - o.x, c.y - o.y)
+                    });
+                    let target = clicked.or_else(|| footprint.centroid()).ok_or_else(|| {
                         Error::perception("the corrected mask has no place region")
                     })?;
                     footprint = pick_region.moved_to(target)?;

@@ -46,14 +46,14 @@ pub(super) struct Grounded {
     score: f32,
     object_id: Option<ObjectId>,
     label: String,
-    /// The zone the object must end up standing in (`None` when the target is no zone, or a
-    /// person chose the place).
+    /// The zone the object must end up standing in (`None` when the target is no zone).
     zone: Option<String>,
 }
 
 pub(super) enum Reviewed {
-    /// The mask, the footprint, and whether the person moved the place target.
-    Approved(GoalMask, BinaryMask, bool),
+    /// The mask, the footprint, and where a person clicked the object should stand (if they
+    /// moved the place target).
+    Approved(GoalMask, BinaryMask, Option<PixelPoint>),
     Rejected(String),
 }
 
@@ -188,8 +188,14 @@ impl Run {
             .await?;
         self.add_stage("review", t);
         let (mask, footprint) = match reviewed {
-            Reviewed::Approved(m, f, place_edited) => {
-                if place_edited {
+            Reviewed::Approved(m, f, clicked) => {
+                // A click inside the step's zone refines where in it the object goes: the step is
+                // still verified by standing in the zone (dropping that check accepted objects
+                // set down beside the zone the click aimed at). A click outside it is the
+                // person's own choice of place, judged by overlap with the new footprint.
+                if let (Some(c), Some(name)) = (clicked, zone.as_deref())
+                    && !self.point_in_zone(name, &frame, c).await?
+                {
                     zone = None;
                 }
                 (m, f)
