@@ -181,7 +181,9 @@ mod tests {
         let g = judged(i, &scene(0.0)).unwrap();
         assert!(!g.satisfied && !g.agrees);
         assert_eq!(
-            FormulaCheck.asked("make an equation that equals 7").as_deref(),
+            FormulaCheck
+                .asked("make an equation that equals 7")
+                .as_deref(),
             Some("target 7")
         );
         assert!(judged("wave at the camera", &scene(0.0)).is_none());
