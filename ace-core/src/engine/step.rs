@@ -124,18 +124,31 @@ impl Run {
         let frame = self.perception.capture().await?;
         let repaired = repair.is_some();
         let grounded = match repair {
-            Some(r) => Grounded {
-                footprint: r.object_region.moved_to(r.place_point)?,
-                mask: GoalMask::compose(&r.object_region, r.place_point)?.with_meta(
-                    Provenance::Repair,
-                    1.0,
-                    frame.sequence,
-                ),
-                score: 1.0,
-                object_id: r.object_id.or_else(|| goal.pick.object_id.clone()),
-                label: goal.pick.text.clone(),
-                zone: r.zone,
-            },
+            Some(mut r) => {
+                // A zone step re-grounds its zone and aims again from where the object is now
+                // (its standing offset changes with where it lies): a stale place point from a
+                // mis-grounded zone would be missed the same way on every repair. Other steps
+                // keep their target, the paper's repair.
+                if r.zone.is_some()
+                    && let Ok(p) = self
+                        .place_point(&goal.place, &frame, &r.object_region, r.object_id.as_ref())
+                        .await
+                {
+                    r.place_point = p;
+                }
+                Grounded {
+                    footprint: r.object_region.moved_to(r.place_point)?,
+                    mask: GoalMask::compose(&r.object_region, r.place_point)?.with_meta(
+                        Provenance::Repair,
+                        1.0,
+                        frame.sequence,
+                    ),
+                    score: 1.0,
+                    object_id: r.object_id.or_else(|| goal.pick.object_id.clone()),
+                    label: goal.pick.text.clone(),
+                    zone: r.zone,
+                }
+            }
             None => match self.ground(goal, &frame).await? {
                 Some(g) => g,
                 None => {
