@@ -42,12 +42,16 @@
 //! is `f2-r1`, then `f2-r2`.
 
 mod config;
+mod feedback;
 mod formula;
+mod formula_grammar;
+mod lexer;
 #[cfg(test)]
 mod paraphrase_tests;
 mod parse;
 mod planner;
 mod retrieval;
+mod retrieval_grammar;
 mod scene;
 #[cfg(test)]
 mod tests;
@@ -72,7 +76,9 @@ pub fn formula_target(instruction: &str) -> Option<i64> {
 /// instructions. Scorers use it to judge an episode against the ground truth.
 pub fn retrieval_sides(instruction: &str) -> Option<impl Fn(i64) -> Option<&'static str>> {
     match parse::family(instruction) {
-        Ok(parse::Family::Retrieval(rules)) => Some(move |v: i64| retrieval::side_for(&rules, v)),
+        Ok(parse::Family::Retrieval(rules)) => {
+            Some(move |v: i64| retrieval_grammar::side_for(&rules, v))
+        }
         _ => None,
     }
 }
