@@ -238,9 +238,41 @@ pub(crate) fn replan(
         .done()
         .filter_map(|g| g.pick.object_id.clone())
         .collect();
+    let mut notes = check_done(rules, req, &cubes, &z);
+    let mut plan = standing_plan(req, &cubes, &z, &ev, &mut notes);
+    // A new retrieval instruction during the run replaces the remaining steps.
+    let mut rules_now = rules.to_vec();
+    if let Some((new_plan, new_rules)) = new_instruction(req, &cubes, &done, &ev)? {
+        plan = new_plan;
+        rules_now = new_rules;
+        notes.push("switched to the new constraints".into());
+    }
+    // Lost cubes are dropped; cubes that keep failing go last so the others go first.
+    plan.retain(|(_, c, _)| !ev.lost.contains(&c.id));
+    plan.sort_by_key(|(_, c, _)| {
+        ev.failures.get(&c.id).copied().unwrap_or(0) >= cfg.substitute_after
+    });
+    leave_refused(&mut plan, fb, &mut notes);
+    let local = req.scope == ReplanScope::Local;
+    let ctx = Revision {
+        cubes: &cubes,
+        done: &done,
+        ev: &ev,
+        rules: &rules_now,
+        fb,
+        local,
+    };
+    revise_active(&ctx, req, &mut plan, &mut notes)?;
+    finish(plan, &rules_now, &z, &mut ids, notes, local)
+}
+
+/// The steps of a revision: (old step id, cube, side).
+type Planned = Vec<(Option<String>, Cube, Side)>;
+
+/// The after-check: every done move satisfies its constraint; a note for each that does not.
+fn check_done(rules: &[Rule], req: &ReplanRequest, cubes: &[Cube], z: &Zones) -> Vec<String> {
     let cube = |id: &ObjectId| cubes.iter().find(|c| &c.id == id);
-    let mut notes: Vec<String> = Vec::new();
-    // The after-check: every done move satisfies its constraint.
+    let mut notes = Vec::new();
     for g in req.workflow.done() {
         if let (Some(c), Some(side)) = (
             g.pick.object_id.as_ref().and_then(cube),
@@ -255,8 +287,19 @@ pub(crate) fn replan(
             ));
         }
     }
-    // The steps as they stand: (old id, cube, side); lost cubes are left out.
-    let mut plan: Vec<(Option<String>, Cube, Side)> = Vec::new();
+    notes
+}
+
+/// The remaining steps as they stand; lost cubes are left out, with a note.
+fn standing_plan(
+    req: &ReplanRequest,
+    cubes: &[Cube],
+    z: &Zones,
+    ev: &scene::Evidence,
+    notes: &mut Vec<String>,
+) -> Planned {
+    let cube = |id: &ObjectId| cubes.iter().find(|c| &c.id == id);
+    let mut plan: Planned = Vec::new();
     let mut lost: Vec<String> = Vec::new();
     for g in req.workflow.remaining() {
         let Some(id) = &g.pick.object_id else {
@@ -281,142 +324,164 @@ pub(crate) fn replan(
             lost.join(" and ")
         ));
     }
-    // A new retrieval instruction during the run replaces the remaining steps.
-    let mut rules_now = rules.to_vec();
-    if let Delta::UserMessage { text } = &req.delta
-        && let Ok(parse::Family::Retrieval(new_rules)) = parse::family(text)
-        && !new_rules.iter().all(Rule::is_blanket)
-    {
-        let pool: Vec<Cube> = cubes
-            .iter()
-            .filter(|c| !done.contains(&c.id) && !ev.lost.contains(&c.id))
-            .cloned()
-            .collect();
-        let hits = assign(&new_rules, &pool)
-            .map_err(|w| Error::unsupported(w).with_operation("Planner::replan"))?;
-        plan = hits
-            .into_iter()
-            .map(|(r, c)| (None, c.clone(), new_rules[r].side))
-            .collect();
-        rules_now = new_rules;
-        notes.push("switched to the new constraints".into());
+    plan
+}
+
+/// A user message that is itself a retrieval instruction: the steps and rules it asks for.
+fn new_instruction(
+    req: &ReplanRequest,
+    cubes: &[Cube],
+    done: &BTreeSet<ObjectId>,
+    ev: &scene::Evidence,
+) -> Result<Option<(Planned, Vec<Rule>)>> {
+    let Delta::UserMessage { text } = &req.delta else {
+        return Ok(None);
+    };
+    let Ok(parse::Family::Retrieval(new_rules)) = parse::family(text) else {
+        return Ok(None);
+    };
+    if new_rules.iter().all(Rule::is_blanket) {
+        return Ok(None);
     }
+    let pool: Vec<Cube> = cubes
+        .iter()
+        .filter(|c| !done.contains(&c.id) && !ev.lost.contains(&c.id))
+        .cloned()
+        .collect();
+    let hits = assign(&new_rules, &pool)
+        .map_err(|w| Error::unsupported(w).with_operation("Planner::replan"))?;
+    let plan = hits
+        .into_iter()
+        .map(|(r, c)| (None, c.clone(), new_rules[r].side))
+        .collect();
+    Ok(Some((plan, new_rules)))
+}
+
+/// "Not the 3": the cubes the feedback refuses stay where they are.
+fn leave_refused(plan: &mut Planned, fb: &Feedback, notes: &mut Vec<String>) {
+    if fb.not_values.is_empty() {
+        return;
+    }
+    let before = plan.len();
+    plan.retain(|(_, c, _)| c.part.num().is_none_or(|v| !fb.not_values.contains(&v)));
+    if plan.len() < before {
+        notes.push(format!(
+            "leaving {} where {} is",
+            fb.not_values
+                .iter()
+                .map(|v| format!("the {v}"))
+                .collect::<Vec<_>>()
+                .join(" and "),
+            if fb.not_values.len() > 1 {
+                "they are"
+            } else {
+                "it"
+            }
+        ));
+    }
+}
+
+/// What a revision of the active cube reads.
+struct Revision<'a> {
+    cubes: &'a [Cube],
+    done: &'a BTreeSet<ObjectId>,
+    ev: &'a scene::Evidence,
+    rules: &'a [Rule],
+    fb: &'a Feedback,
+    local: bool,
+}
+
+/// Words from a person revise the active cube (another value, "the other one", a side, "skip
+/// it", which drops its step); a failure keeps it. A local revision keeps only the active step.
+fn revise_active(
+    r: &Revision<'_>,
+    req: &ReplanRequest,
+    plan: &mut Planned,
+    notes: &mut Vec<String>,
+) -> Result<()> {
+    let (fb, local) = (r.fb, r.local);
     let active_id = req.workflow.active().and_then(|a| a.pick.object_id.clone());
     let active_step = req.workflow.active().map(|a| a.id.clone());
-
-    // Lost cubes are dropped; cubes that keep failing go last so the others go first.
-    plan.retain(|(_, c, _)| !ev.lost.contains(&c.id));
-    plan.sort_by_key(|(_, c, _)| {
-        ev.failures.get(&c.id).copied().unwrap_or(0) >= cfg.substitute_after
-    });
-
-    // Feedback about the active cube.
     let active_pos = plan.iter().position(|(old, c, _)| {
         old.as_deref() == active_step.as_deref() || Some(&c.id) == active_id.as_ref()
     });
-    if !fb.not_values.is_empty() {
-        let before = plan.len();
-        plan.retain(|(_, c, _)| c.part.num().is_none_or(|v| !fb.not_values.contains(&v)));
-        if plan.len() < before {
-            notes.push(format!(
-                "leaving {} where {} is",
-                fb.not_values
-                    .iter()
-                    .map(|v| format!("the {v}"))
-                    .collect::<Vec<_>>()
-                    .join(" and "),
-                if fb.not_values.len() > 1 {
-                    "they are"
-                } else {
-                    "it"
-                }
-            ));
-        }
-    }
-    let local = req.scope == ReplanScope::Local;
-    // Only words from a person revise the active cube; a failure keeps it.
     let spoken = match &req.delta {
         Delta::Feedback { .. } | Delta::UserMessage { .. } => true,
         Delta::Outcome { report } => matches!(report.outcome, ace_core::Outcome::Rejected { .. }),
         _ => false,
     };
-    if let Some(pos) = active_pos.filter(|p| *p < plan.len())
-        && (spoken || local)
-    {
-        let (old, current, side) = plan[pos].clone();
-        let mut chosen = current.clone();
-        let mut side_now = fb.side.unwrap_or(side);
-        let taken: BTreeSet<&ObjectId> = plan
+    let Some(pos) = active_pos.filter(|p| *p < plan.len() && (spoken || local)) else {
+        if local && active_pos.is_none() {
+            return Err(Error::unexpected("a local revision with no active step")
+                .with_operation("Planner::replan"));
+        }
+        return Ok(());
+    };
+    let (old, current, side) = plan[pos].clone();
+    let mut chosen = current.clone();
+    let mut side_now = fb.side.unwrap_or(side);
+    let taken: BTreeSet<&ObjectId> = plan
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != pos)
+        .map(|(_, (_, c, _))| &c.id)
+        .collect();
+    let free =
+        |c: &&Cube| !r.done.contains(&c.id) && !r.ev.lost.contains(&c.id) && c.id != current.id;
+    if let Some(v) = fb.values.first() {
+        match r
+            .cubes
             .iter()
-            .enumerate()
-            .filter(|(k, _)| *k != pos)
-            .map(|(_, (_, c, _))| &c.id)
-            .collect();
-        let free =
-            |c: &&Cube| !done.contains(&c.id) && !ev.lost.contains(&c.id) && c.id != current.id;
-        if let Some(v) = fb.values.first() {
-            match cubes
-                .iter()
-                .filter(free)
-                .filter(|c| c.part.num() == Some(*v))
-                .min_by_key(|c| (taken.contains(&c.id), c.id.clone()))
-            {
-                Some(c) => chosen = c.clone(),
-                None => notes.push(format!("the {v} cube is not on the table")),
-            }
-        } else if fb.other || fb.is_empty() || fb.skip {
-            let twin = cubes
-                .iter()
-                .filter(free)
-                .filter(|c| c.part == current.part && !taken.contains(&c.id))
-                .min_by_key(|c| c.id.clone());
-            match (twin, fb.skip && !local) {
-                (_, true) => {
-                    notes.push(format!("leaving {} where it is", current.text()));
-                    plan.remove(pos);
-                    return finish(plan, &rules_now, &z, &mut ids, notes, local);
-                }
-                (Some(t), false) => chosen = t.clone(),
-                (None, false) if local => notes.push(format!(
-                    "{} is the only {} cube, so I am showing it again",
-                    current.text(),
-                    current.label
-                )),
-                (None, false) => {
-                    notes.push(format!("leaving {} where it is", current.text()));
-                    plan.remove(pos);
-                    return finish(plan, &rules_now, &z, &mut ids, notes, local);
-                }
-            }
+            .filter(free)
+            .filter(|c| c.part.num() == Some(*v))
+            .min_by_key(|c| (taken.contains(&c.id), c.id.clone()))
+        {
+            Some(c) => chosen = c.clone(),
+            None => notes.push(format!("the {v} cube is not on the table")),
         }
-        if fb.side.is_none() && chosen.id != current.id {
-            // The substitute goes where its own constraint says, if one does.
-            if let Some(v) = chosen.part.num()
-                && let Ok(hits) = assign(&rules_now, std::slice::from_ref(&chosen))
-                && let Some((r, _)) = hits.first()
-            {
-                let _ = v;
-                side_now = rules_now[*r].side;
-            }
-        }
-        // A substitute that had its own later step loses it: it moves now.
-        plan.retain(|(_, c, _)| c.id != chosen.id || c.id == current.id);
-        let pos = plan
+    } else if fb.other || fb.is_empty() || fb.skip {
+        let twin = r
+            .cubes
             .iter()
-            .position(|(_, c, _)| c.id == current.id)
-            .unwrap_or(0);
-        if pos < plan.len() {
-            plan[pos] = (old, chosen, side_now);
+            .filter(free)
+            .filter(|c| c.part == current.part && !taken.contains(&c.id))
+            .min_by_key(|c| c.id.clone());
+        match (twin, fb.skip && !local) {
+            (Some(t), false) => chosen = t.clone(),
+            (None, false) if local => notes.push(format!(
+                "{} is the only {} cube, so I am showing it again",
+                current.text(),
+                current.label
+            )),
+            _ => {
+                notes.push(format!("leaving {} where it is", current.text()));
+                plan.remove(pos);
+                return Ok(());
+            }
         }
-        if local {
-            plan.truncate(pos + 1);
-            plan.drain(..pos);
-        }
-    } else if local && active_pos.is_none() {
-        return Err(Error::unexpected("a local revision with no active step")
-            .with_operation("Planner::replan"));
     }
-    finish(plan, &rules_now, &z, &mut ids, notes, local)
+    if fb.side.is_none() && chosen.id != current.id {
+        // The substitute goes where its own constraint says, if one does.
+        if let Ok(hits) = assign(r.rules, std::slice::from_ref(&chosen))
+            && let Some((k, _)) = hits.first()
+        {
+            side_now = r.rules[*k].side;
+        }
+    }
+    // A substitute that had its own later step loses it: it moves now.
+    plan.retain(|(_, c, _)| c.id != chosen.id || c.id == current.id);
+    let pos = plan
+        .iter()
+        .position(|(_, c, _)| c.id == current.id)
+        .unwrap_or(0);
+    if pos < plan.len() {
+        plan[pos] = (old, chosen, side_now);
+    }
+    if local {
+        plan.truncate(pos + 1);
+        plan.drain(..pos);
+    }
+    Ok(())
 }
 
 fn finish(
