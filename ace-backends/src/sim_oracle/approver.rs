@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use ace_core::engine::place;
 use ace_core::{
-    Approver, BackendInfo, Capability, Correction, GroundQuery, MaskRole, PixelPoint, PlaceSpec,
-    Proposal, Result, TargetKind, Verdict,
+    Approver, BackendInfo, BinaryMask, Capability, Correction, GoalMask, GroundQuery, MaskRole,
+    PixelPoint, PlaceSpec, Proposal, Result, TargetKind, Verdict,
 };
 use async_trait::async_trait;
 use serde::Deserialize;
@@ -122,11 +122,11 @@ impl Approver for OracleApprover {
                 .find(|z| canonical_zone(&z.name) == canonical_zone(name))
             && let Some(zm) = zone_mask(self.world.as_ref(), frame, z)
         {
-            // Where the object would stand: the place region's centroid plus the object's
+            // Where the object would stand: the footprint's centroid plus the object's
             // standing offset, the model the engine places and verifies by. (A footprint
             // fraction inside the zone is the wrong test: an object standing well inside a slot
             // shows a footprint that spills over the slot's edge in this view.)
-            let stands = p.mask.place().centroid().map(|c| {
+            let stands = footprint_centre(&pick, &p.mask.place()).map(|c| {
                 let o = place::standing_offset(&pick, frame).unwrap_or(PixelPoint::new(0.0, 0.0));
                 PixelPoint::new(c.x + o.x, c.y + o.y)
             });
@@ -149,6 +149,25 @@ impl Approver for OracleApprover {
     }
 }
 
+/// The centroid of the footprint a mask's place region was cut from. The unified mask shows
+/// only the part of the footprint beside the pick region, so when the object is already near
+/// its target the place region's own centroid is pulled away from the object; the footprint's
+/// centre is found by moving the pick region until what it leaves beside itself has the shown
+/// centroid (a few fixed-point steps).
+fn footprint_centre(pick: &BinaryMask, shown: &BinaryMask) -> Option<PixelPoint> {
+    let want = shown.centroid()?;
+    let mut c = want;
+    for _ in 0..8 {
+        let got = GoalMask::compose(pick, c).ok()?.place().centroid()?;
+        let (dx, dy) = (want.x - got.x, want.y - got.y);
+        if dx.abs() < 0.25 && dy.abs() < 0.25 {
+            break;
+        }
+        c = PixelPoint::new(c.x + dx, c.y + dy);
+    }
+    Some(c)
+}
+
 impl OracleApprover {
     fn reject(&self, feedback: String) -> Verdict {
         Verdict::Reject { feedback }
@@ -162,5 +181,39 @@ fn label(id: &str) -> String {
         "times" => "×".into(),
         "equals" => "=".into(),
         s => s.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ace_core::BBox;
+
+    #[test]
+    fn the_footprint_centre_is_found_when_the_object_overlaps_its_target() {
+        let pick = BinaryMask::rect(
+            64,
+            48,
+            BBox {
+                x0: 20,
+                y0: 20,
+                x1: 30,
+                y1: 30,
+            },
+        );
+        // Targets beside, half over and mostly over the object itself.
+        for target in [
+            PixelPoint::new(40.5, 24.5),
+            PixelPoint::new(29.5, 24.5),
+            PixelPoint::new(24.5, 27.5),
+        ] {
+            let shown = GoalMask::compose(&pick, target).unwrap().place();
+            let naive = shown.centroid().unwrap();
+            let c = footprint_centre(&pick, &shown).unwrap();
+            assert!(
+                c.distance(&target) < 0.6,
+                "target {target:?}: found {c:?} (the shown region's centroid is {naive:?})"
+            );
+        }
     }
 }
