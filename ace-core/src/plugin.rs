@@ -52,7 +52,7 @@ use crate::frame::Frame;
 use crate::joints::{ActionChunk, JointCommand, JointState};
 use crate::mask::GoalMask;
 use crate::memory::{ObjectRecord, Record, TaskId};
-use crate::registry::{BuildContext, Checker, Factory, Registry, StackRule};
+use crate::registry::{BuildContext, Checker, Entry, Factory, Registry, StackRule};
 use crate::traits::{
     Approver, Arm, ArmInfo, BackendInfo, Camera, Candidate, GroundQuery, Grounder, MemoryStore,
     Plan, PlanRequest, Planner, PolicyInput, Proposal, ReplanRequest, Track, Tracker, VaPolicy,
@@ -748,11 +748,8 @@ guard_impls! {
 
 /// A factory and its config check, each wrapped: a panic becomes an error, and what the
 /// factory builds is [guarded](Guard).
-pub(crate) fn guard_entry<T: ?Sized + Guard + 'static>(
-    kind: &str,
-    build: Factory<T>,
-    check: Checker,
-) -> (Factory<T>, Checker) {
+pub(crate) fn guard_entry<T: ?Sized + Guard + 'static>(kind: &str, entry: Entry<T>) -> Entry<T> {
+    let Entry { build, check } = entry;
     let k = kind.to_string();
     let build: Factory<T> = Box::new(move |cfg: &SlotConfig, ctx: &BuildContext| {
         sync_guard(&k, "a plugin's factory", || {
@@ -764,7 +761,7 @@ pub(crate) fn guard_entry<T: ?Sized + Guard + 'static>(
     let k = kind.to_string();
     let check: Checker =
         Box::new(move |cfg: &SlotConfig| sync_guard(&k, "a plugin's config check", || check(cfg)));
-    (build, check)
+    Entry { build, check }
 }
 
 /// A cross-slot rule, wrapped so a panic in it becomes an error.

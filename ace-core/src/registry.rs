@@ -120,9 +120,9 @@ pub(crate) type Factory<T> =
 pub(crate) type Checker = Box<dyn Fn(&SlotConfig) -> Result<()> + Send + Sync>;
 pub(crate) type StackRule = Box<dyn Fn(&StackConfig) -> Result<()> + Send + Sync>;
 
-struct Entry<T: ?Sized> {
-    build: Factory<T>,
-    check: Checker,
+pub(crate) struct Entry<T: ?Sized> {
+    pub(crate) build: Factory<T>,
+    pub(crate) check: Checker,
 }
 
 struct Factories<T: ?Sized> {
@@ -156,14 +156,8 @@ impl<T: ?Sized> Factories<T> {
         self.by_kind = std::mem::take(&mut self.by_kind)
             .into_iter()
             .map(|(kind, e)| {
-                let e = crate::plugin::guard_entry(&kind, e.build, e.check);
-                (
-                    kind,
-                    Entry {
-                        build: e.0,
-                        check: e.1,
-                    },
-                )
+                let e = crate::plugin::guard_entry(&kind, e);
+                (kind, e)
             })
             .collect();
     }

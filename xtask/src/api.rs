@@ -244,16 +244,11 @@ impl<'a> Listing<'a> {
     }
 
     fn traitt(&mut self, t: &Value, path: &str) {
-        let bounds: Vec<String> = t["bounds"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(bound)
-            .collect();
-        let sup = if bounds.is_empty() {
+        let supers = bounds(&t["bounds"]);
+        let sup = if supers.is_empty() {
             String::new()
         } else {
-            format!(": {}", bounds.join(" + "))
+            format!(": {}", supers.join(" + "))
         };
         self.lines
             .insert(format!("trait {path}{}{sup}", generics(&t["generics"])));
@@ -380,12 +375,7 @@ fn params(g: &Value) -> String {
             let name = p["name"].as_str().unwrap_or("_").to_string();
             let k = &p["kind"];
             if let Some(t) = k.get("type") {
-                let b: Vec<String> = t["bounds"]
-                    .as_array()
-                    .into_iter()
-                    .flatten()
-                    .map(bound)
-                    .collect();
+                let b = bounds(&t["bounds"]);
                 if b.is_empty() {
                     name
                 } else {
@@ -412,12 +402,7 @@ fn wheres(g: &Value) -> String {
         .flatten()
         .filter_map(|w| {
             let b = w.get("bound_predicate")?;
-            let bs: Vec<String> = b["bounds"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .map(bound)
-                .collect();
+            let bs = bounds(&b["bounds"]);
             Some(format!("{}: {}", ty(&b["type"]), bs.join(" + ")))
         })
         .collect();
@@ -426,6 +411,11 @@ fn wheres(g: &Value) -> String {
     } else {
         format!(" where {}", wheres.join(", "))
     }
+}
+
+/// Each bound of a list of bounds (`T: A + B`, supertraits, `impl A + B`), printed.
+fn bounds(list: &Value) -> Vec<String> {
+    list.as_array().into_iter().flatten().map(bound).collect()
 }
 
 fn bound(b: &Value) -> String {
@@ -535,7 +525,7 @@ fn ty(t: &Value) -> String {
             format!("dyn {}{lt}", traits.join(" + "))
         }
         "impl_trait" => {
-            let b: Vec<String> = v.as_array().into_iter().flatten().map(bound).collect();
+            let b = bounds(v);
             format!("impl {}", b.join(" + "))
         }
         "qualified_path" => {
