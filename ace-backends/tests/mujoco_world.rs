@@ -280,3 +280,89 @@ async fn mask_geometry_recovers_cube_centres() {
     }
     assert!(checked >= 4);
 }
+
+/// One mask-derived grasp-and-lift of the cube `sym` in `layout`; whether it ended held.
+#[cfg(feature = "mask-ik")]
+async fn mask_grasp(
+    layout: toml::Table,
+    sym: &str,
+    motion: &ace_backends::mask_ik::motion::MotionConfig,
+) -> Option<bool> {
+    use ace_backends::mask_ik::motion::plan;
+    let mut s = sim(1, layout, toml::Table::new());
+    // A spot the layout checker refuses (out of reach) is no test of the grasp.
+    s.arm.connect().await.ok()?;
+    let frame = s.camera.capture().await.unwrap();
+    let truth = s.world.truth().await.unwrap();
+    let o = truth
+        .objects
+        .iter()
+        .find(|o| o.symbol == sym)
+        .unwrap()
+        .clone();
+    let seg = frame.segmentation.as_ref().unwrap();
+    let sid = *seg.labels.iter().find(|(_, n)| **n == o.id).unwrap().0;
+    let m = seg.mask_of(sid);
+    let c = m.centroid().unwrap();
+    let mask = ace_core::GoalMask::compose(&m, ace_core::PixelPoint::new(c.x + 30.0, c.y)).unwrap();
+    let t = ace_backends::mask_ik::geometry::targets(&frame, &mask, 0.0).unwrap();
+    let joints = s.arm.observe().await.unwrap();
+    let mut q = [0.0; 5];
+    q.copy_from_slice(&joints.positions);
+    let traj = plan(motion, &q, 1.0, t.pick, t.yaw, t.pick, 0.02);
+    run(&mut s.arm, &traj.commands[..traj.phase_start[4]]).await;
+    let hold = traj.commands[traj.phase_start[4] - 1].clone();
+    run(&mut s.arm, &vec![hold; 50]).await;
+    let after = s.world.truth().await.unwrap();
+    let a = after.object(&o.id).unwrap();
+    Some(a.held && a.position[2] - o.position[2] > 0.05)
+}
+
+/// A neighbour at the layout's spacing, on any side, must not stop the grasp (a fully open
+/// moving jaw, closing, struck a cube 6 cm away and the grasp missed on every retry).
+#[cfg(feature = "mask-ik")]
+#[tokio::test]
+async fn a_neighbour_on_any_side_does_not_stop_the_grasp() {
+    let motion = ace_backends::mask_ik::motion::MotionConfig::default();
+    let spacing: Vec<f64> = std::env::var("DIAG_SPACING")
+        .map(|s| s.split(',').map(|x| x.parse().unwrap()).collect())
+        .unwrap_or_else(|_| vec![0.045]);
+    // The first is bench formula seed 4242147350's 7 cube, missed 13 times beside the `+`.
+    let centres = [
+        (0.165, -0.012, -18.0),
+        (0.21, -0.1, 25.0),
+        (0.2, 0.12, 5.0),
+        (0.14, 0.09, 40.0),
+    ];
+    let mut missed = Vec::new();
+    let mut n = 0;
+    for (x, y, yaw) in centres {
+        for &d in &spacing {
+            for k in 0..8 {
+                let a = k as f64 * std::f64::consts::FRAC_PI_4;
+                let (nx, ny) = (x + d * a.cos(), y + d * a.sin());
+                let layout: toml::Table = toml::from_str(&format!(
+                    "[layout]\navoid_zones = false\nplace = [{{cube = \"7\", xy = [{x}, {y}], yaw_deg = {yaw}}}, {{cube = \"+\", xy = [{nx:.4}, {ny:.4}], yaw_deg = 10.0}}]"
+                ))
+                .unwrap();
+                let Some(held) = mask_grasp(layout, "7", &motion).await else {
+                    continue;
+                };
+                n += 1;
+                if !held {
+                    missed.push(format!(
+                        "7 at ({x}, {y}) yaw {yaw}°, + {d} m at {}°",
+                        k * 45
+                    ));
+                }
+            }
+        }
+    }
+    eprintln!("missed {}/{n}:\n{}", missed.len(), missed.join("\n"));
+    assert!(
+        missed.is_empty(),
+        "missed {}/{n}:\n{}",
+        missed.len(),
+        missed.join("\n")
+    );
+}

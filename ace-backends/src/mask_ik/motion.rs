@@ -28,6 +28,11 @@ pub struct MotionConfig {
     /// the object, no wider: the moving jaw swings out as it opens, and a full swing knocks
     /// objects standing next to the place.
     pub release_open: f64,
+    /// How far the gripper opens for the approach and descent, 0 to 1. Wide enough for the
+    /// object and the estimate's error, no wider: while it closes, the moving jaw of a fully
+    /// open gripper sweeps through the space beside the object, and a neighbour standing
+    /// there (even 5 cm away) stops the jaw before it reaches the object.
+    pub grasp_open: f64,
 }
 
 impl Default for MotionConfig {
@@ -40,6 +45,7 @@ impl Default for MotionConfig {
             rest_pose: [1.9, -1.0, 1.2, 1.0, 0.0],
             grasp_offset: 0.006,
             release_open: 0.5,
+            grasp_open: 0.5,
         }
     }
 }
@@ -213,7 +219,7 @@ pub fn plan(
         &grasp_t(above_pick, 0.1),
         &kinematics::seed_towards(&above_pick),
     );
-    b.joint_move(q_pre, t_app, 1.0);
+    b.joint_move(q_pre, t_app, cfg.grasp_open);
     starts[1] = b.out.len();
     b.cartesian(above_pick, pick, t_desc, &|p| grasp_t(p, 0.5));
     starts[2] = b.out.len();

@@ -63,12 +63,13 @@ impl MaskIkConfig {
         if !self.table_z.is_finite() {
             return bad("table_z", "finite (metres)", self.table_z.to_string());
         }
-        if !(self.motion.release_open > 0.0 && self.motion.release_open <= 1.0) {
-            return bad(
-                "motion.release_open",
-                "in (0, 1] (0 closed, 1 fully open)",
-                self.motion.release_open.to_string(),
-            );
+        for (key, v) in [
+            ("motion.release_open", self.motion.release_open),
+            ("motion.grasp_open", self.motion.grasp_open),
+        ] {
+            if !(v > 0.0 && v <= 1.0) {
+                return bad(key, "in (0, 1] (0 closed, 1 fully open)", v.to_string());
+            }
         }
         if let Some(s) = self
             .motion
