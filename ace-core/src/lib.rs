@@ -34,8 +34,9 @@ pub mod zone;
 /// Crates whose types appear in ace-core's public API, re-exported so a lab pins one version
 /// through ace-core instead of matching it by hand: `ace_core::image::RgbImage` (frames),
 /// `ace_core::nalgebra` (camera poses, world points), `ace_core::toml::Table` (slot keys),
-/// `ace_core::async_trait` (the backend traits).
-pub use {async_trait, image, nalgebra, toml};
+/// `ace_core::async_trait` (the backend traits), `ace_core::serde_json::Value` (candidate
+/// metadata).
+pub use {async_trait, image, nalgebra, serde_json, toml};
 
 /// The tokio types in ace-core's signatures: the event stream, spawned tasks and the engine's
 /// cancellation token.

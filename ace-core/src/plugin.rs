@@ -557,6 +557,9 @@ impl Grounder for GuardedGrounder {
     fn info(&self) -> BackendInfo {
         self.1.clone()
     }
+    async fn connect(&self) -> Result<()> {
+        guard(&self.0.kind, "Grounder::connect", self.0.get().connect()).await
+    }
     async fn segment(&self, frame: &Frame, query: &GroundQuery) -> Result<Vec<Candidate>> {
         guard(
             &self.0.kind,

@@ -313,6 +313,9 @@ pub struct Candidate {
     pub label: String,
     /// The grounder's own identity for it, when it has one.
     pub object_id: Option<ObjectId>,
+    /// What the model said beyond the score, for logs and analysis (e.g. which of a
+    /// segmenter's mask tokens this is and its raw predicted IoU). The engine does not read it.
+    pub metadata: std::collections::BTreeMap<String, serde_json::Value>,
 }
 
 impl Candidate {
@@ -323,12 +326,23 @@ impl Candidate {
             score,
             label: label.into(),
             object_id: None,
+            metadata: Default::default(),
         }
     }
 
     /// With the grounder's own identity for it.
     pub fn with_object_id(mut self, id: impl Into<ObjectId>) -> Self {
         self.object_id = Some(id.into());
+        self
+    }
+
+    /// With one more metadata entry.
+    pub fn with_metadata(
+        mut self,
+        key: impl Into<String>,
+        value: impl Into<serde_json::Value>,
+    ) -> Self {
+        self.metadata.insert(key.into(), value.into());
         self
     }
 }
@@ -341,6 +355,18 @@ pub trait Grounder: Send + Sync {
     /// # Behavior
     /// - Cheap and constant for the backend's lifetime.
     fn info(&self) -> BackendInfo;
+
+    /// Gets ready to segment: loads models, opens connections. The engine calls it when a task
+    /// starts or resumes, before anything moves, so a missing or wrong model file fails the run
+    /// at once instead of at the first grounding.
+    ///
+    /// # Behavior
+    /// - Idempotent; `segment` without it still works (it loads on first use).
+    /// - Errors name what could not be loaded (the file, the key).
+    /// - The default does nothing.
+    async fn connect(&self) -> Result<()> {
+        Ok(())
+    }
 
     /// Instance masks for a query in one frame, best first.
     ///

@@ -598,3 +598,43 @@ impl ace_core::Approver for NudgeAfterSecond {
         Ok(Verdict::Approve)
     }
 }
+
+/// A grounder whose models are missing: only `connect` says so.
+struct UnloadableGrounder;
+
+#[async_trait::async_trait]
+impl ace_core::Grounder for UnloadableGrounder {
+    fn info(&self) -> ace_core::BackendInfo {
+        ace_core::BackendInfo::new("unloadable", "its model file is missing", [])
+    }
+    async fn connect(&self) -> ace_core::Result<()> {
+        Err(ace_core::Error::config("models/decoder.onnx: no such file"))
+    }
+    async fn segment(
+        &self,
+        _: &ace_core::Frame,
+        _: &ace_core::GroundQuery,
+    ) -> ace_core::Result<Vec<ace_core::Candidate>> {
+        panic!("segment must not be reached when connect failed")
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_grounder_that_cannot_load_fails_the_run_before_anything_moves() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone()));
+    let record = arm.record();
+    let mut stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        ScriptedApprover::new(None, []),
+        arm,
+        cfg(),
+    );
+    stack.grounder = Box::new(UnloadableGrounder);
+    let mut engine = Engine::new(stack);
+    let e = engine.run(TaskId::new("no-model"), "x").await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::ConfigInvalid);
+    assert!(e.to_string().contains("models/decoder.onnx"), "{e}");
+    assert!(record.lock().unwrap().sent.is_empty(), "nothing moved");
+}

@@ -16,6 +16,9 @@ impl Grounder for Bomb {
     fn info(&self) -> BackendInfo {
         BackendInfo::new("bomb", "panics", [])
     }
+    async fn connect(&self) -> Result<()> {
+        panic!("connect exploded")
+    }
     async fn segment(&self, _: &Frame, _: &GroundQuery) -> Result<Vec<Candidate>> {
         panic!("segment exploded")
     }
@@ -44,6 +47,9 @@ async fn backend_panics_become_errors() {
         .unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Unexpected);
     assert!(e.to_string().contains("segment exploded"), "{e}");
+    // The guard forwards `connect` (a default method) to the plugin's own.
+    let e = g.connect().await.unwrap_err();
+    assert!(e.to_string().contains("connect exploded"), "{e}");
     let cfg = SlotConfig::new(Slot::Grounder, "bad-factory", toml::Table::new());
     let e = reg.build_grounder(&cfg, &ctx).err().unwrap();
     assert!(e.to_string().contains("factory exploded"), "{e}");

@@ -376,6 +376,7 @@ impl Run {
     async fn drive_inner(&mut self, start: Start) -> Result<()> {
         self.parts.store.claim(&self.task).await?;
         self.parts.arm.lock().await.connect().await?;
+        self.parts.grounder.connect().await?;
         match start {
             Start::Fresh(instruction) => {
                 if !self.parts.store.load(&self.task).await?.is_empty() {
