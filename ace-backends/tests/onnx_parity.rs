@@ -11,8 +11,8 @@ use std::time::Duration;
 use ace_backends::onnx::model::{OnnxModel, TensorData};
 use ace_backends::onnx::sam_geometry::{Placement, Resize};
 use ace_backends::onnx::{
-    OnnxPolicy, OnnxPolicyConfig, OnnxSamConfig, OnnxSamGrounder, SAM_PIXEL_MEAN, SAM_PIXEL_STD,
-    runtime,
+    MaskSelection, OnnxPolicy, OnnxPolicyConfig, OnnxSamConfig, OnnxSamGrounder, SAM_PIXEL_MEAN,
+    SAM_PIXEL_STD, runtime,
 };
 use ace_core::{
     ArmInfo, BuildContext, Camera, ErrorKind, Frame, GoalMask, GroundQuery, Grounder, JointState,
@@ -259,6 +259,9 @@ async fn onnx_sam_click_matches_the_python_decoder_thresholded() {
         dir().join("sam_decoder.onnx"),
     );
     cfg.threads = 1;
+    // The Python reference keeps the masks holding the click (the fixture's decoder has
+    // three tokens, not SAM's four; SAM's own rule is tested on the official export).
+    cfg.mask_selection = MaskSelection::MostClicks;
     let sam = OnnxSamGrounder::new(cfg).unwrap();
     assert!(sam.info().has(ace_core::Capability::PointPrompts));
     let frame = sam_frame(7).await;
@@ -312,12 +315,38 @@ async fn onnx_sam_click_matches_the_python_decoder_thresholded() {
         1,
         "two clicks on one frame encode it once"
     );
-    let next = sam_frame(8).await;
+    // The embedding belongs to the image, not to the camera's numbering: the same pixels
+    // under a new sequence number reuse it, other pixels under the same number do not.
+    let renumbered = sam_frame(8).await;
     let q = GroundQuery::new("", ace_core::TargetKind::Object)
         .with_points(vec![PixelPoint::new(26.0, 24.0)]);
-    let again = sam.segment(&next, &q).await.unwrap();
-    assert_eq!(sam.encoder_runs(), 2, "a new frame is encoded");
+    let again = sam.segment(&renumbered, &q).await.unwrap();
+    assert_eq!(sam.encoder_runs(), 1, "the same image is not encoded again");
     assert_eq!(again[0].mask, tops[0], "same image, same click, same mask");
+    let mut other = sam_frame(7).await;
+    for p in other.rgb.pixels_mut() {
+        p.0 = [255 - p.0[0], p.0[2], p.0[1]];
+    }
+    let moved = sam.segment(&other, &q).await.unwrap();
+    assert_eq!(
+        sam.encoder_runs(),
+        2,
+        "a different image under the same camera and sequence is encoded"
+    );
+    let mut fresh_cfg = OnnxSamConfig::new(
+        dir().join("sam_encoder.onnx"),
+        dir().join("sam_decoder.onnx"),
+    );
+    fresh_cfg.threads = 1;
+    fresh_cfg.mask_selection = MaskSelection::MostClicks;
+    let fresh = OnnxSamGrounder::new(fresh_cfg).unwrap();
+    let want = fresh.segment(&other, &q).await.unwrap();
+    let masks = |c: &[ace_core::Candidate]| c.iter().map(|c| c.mask.clone()).collect::<Vec<_>>();
+    assert_eq!(
+        masks(&moved),
+        masks(&want),
+        "what a grounder without a cache answers"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -343,6 +372,9 @@ async fn a_missing_model_file_is_named() {
     ))
     .unwrap();
     let e = sam.load().await.unwrap_err();
+    assert!(e.to_string().contains("missing-decoder.onnx"), "{e}");
+    // The engine's call, before anything moves.
+    let e = sam.connect().await.unwrap_err();
     assert!(e.to_string().contains("missing-decoder.onnx"), "{e}");
 }
 
@@ -520,4 +552,76 @@ fn unknown_keys_are_config_errors() {
     };
     assert_eq!(e.kind(), ErrorKind::ConfigInvalid);
     assert!(e.to_string().contains("chunk"), "{e}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// SAM's resize, against Pillow's
+
+#[path = "support/pattern.rs"]
+mod pattern;
+use pattern::resize_pattern;
+
+#[test]
+fn sam_resize_gives_pillows_bytes_up_and_down() {
+    let text = std::fs::read_to_string(dir().join("sam_resize.json")).unwrap();
+    let reference: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for case in reference["cases"].as_array().unwrap() {
+        let size = |k: &str| {
+            let v = case[k].as_array().unwrap();
+            (v[0].as_u64().unwrap() as u32, v[1].as_u64().unwrap() as u32)
+        };
+        let ((w, h), (nw, nh)) = (size("input"), size("output"));
+        let p = Placement::new((w as usize, h as usize), (1024, 1024), Resize::LongestSide);
+        assert_eq!(p.resized, (nw as usize, nh as usize), "SAM's target size");
+        let out = ace_backends::onnx::sam_resize::resize_bilinear(
+            &resize_pattern(w, h),
+            nw as usize,
+            nh as usize,
+        );
+        let sums = |k: &str| -> Vec<u64> {
+            case[k]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .collect()
+        };
+        let (nw, nh) = (nw as usize, nh as usize);
+        let rows: Vec<u64> = (0..nh)
+            .map(|y| {
+                out[y * nw * 3..(y + 1) * nw * 3]
+                    .iter()
+                    .map(|&b| u64::from(b))
+                    .sum()
+            })
+            .collect();
+        let cols: Vec<u64> = (0..nw)
+            .map(|x| {
+                (0..nh)
+                    .map(|y| {
+                        (0..3)
+                            .map(|c| u64::from(out[(y * nw + x) * 3 + c]))
+                            .sum::<u64>()
+                    })
+                    .sum()
+            })
+            .collect();
+        let bad_rows: Vec<usize> = (0..nh)
+            .filter(|&y| rows[y] != sums("row_sums")[y])
+            .collect();
+        let bad_cols: Vec<usize> = (0..nw)
+            .filter(|&x| cols[x] != sums("col_sums")[x])
+            .collect();
+        println!(
+            "{w}x{h} -> {nw}x{nh}: {} rows, {} columns differ from Pillow",
+            bad_rows.len(),
+            bad_cols.len()
+        );
+        assert!(
+            bad_rows.is_empty() && bad_cols.is_empty(),
+            "{w}x{h} -> {nw}x{nh}: rows {:?}… and columns {:?}… differ from Pillow",
+            &bad_rows[..bad_rows.len().min(5)],
+            &bad_cols[..bad_cols.len().min(5)]
+        );
+    }
 }

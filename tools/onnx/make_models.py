@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Tiny ONNX models and reference outputs for the `onnx` backends' parity tests.
 
-Regenerate (needs onnx, onnxruntime and numpy; onnx 1.23.2 and onnxruntime 1.31.1 were used):
+Regenerate (needs onnx, onnxruntime, numpy and Pillow; onnx 1.23.2, onnxruntime 1.31.1 and Pillow 13.0.0 were used):
 
-    python3 -m venv /tmp/onnxvenv && /tmp/onnxvenv/bin/pip install onnx==1.23.2 onnxruntime==1.31.1 numpy
+    python3 -m venv /tmp/onnxvenv && /tmp/onnxvenv/bin/pip install onnx==1.23.2 onnxruntime==1.31.1 numpy pillow
     /tmp/onnxvenv/bin/python tools/onnx/make_models.py          # writes ace-backends/tests/fixtures/onnx/
     cargo test -p ace-backends --features onnx --test onnx_parity
 
@@ -24,8 +24,8 @@ reference answers are in manifest.json):
   masks are Gaussian bumps of three radii around the foreground points (so a click moves
   them) plus an image term (ConvTranspose + Resize of the embeddings); they cover the encoder
   input (64x64), not the frame, so ace must crop the padding and resize them.
-* The SAM pipeline on an 80x60 frame as ace runs it: resize the longest side to 64 (bilinear,
-  pixel centres aligned, as `policy_io::rgb_image`), normalise with SAM's pixel mean/std, pad
+* The SAM pipeline on an 80x60 frame as ace runs it: resize the longest side to 64 as SAM does
+  (Pillow's bilinear on the uint8 image, what torchvision's `resize` of a PIL image runs), normalise with SAM's pixel mean/std, pad
   to 64x64; points scaled into the resized image plus SAM's padding point (0,0)/-1; masks
   thresholded at 0 after a nearest resize back to the frame, candidates kept when they contain
   the click and sorted by predicted IoU.
@@ -40,6 +40,7 @@ import sys
 import numpy as np
 import onnx
 import onnxruntime as ort
+from PIL import Image
 from onnx import TensorProto, helper, numpy_helper
 
 OPSET = 17
@@ -247,32 +248,6 @@ def goal_mask_image(gray, channels, height, width):
     return np.repeat(out[None], channels, axis=0)
 
 
-def rgb_image(rgb, height, width):
-    """policy_io::rgb_image: bilinear, pixel centres aligned, [0, 1], CHW."""
-    fh, fw, _ = rgb.shape
-    out = np.zeros((3, height, width), dtype=np.float32)
-    one = np.float32(1.0)
-    half = np.float32(0.5)
-    for y in range(height):
-        fy = (np.float32(y) + half) * np.float32(fh) / np.float32(height) - half
-        fy = np.float32(min(max(fy, np.float32(0.0)), np.float32(fh - 1)))
-        y0 = int(np.floor(fy))
-        wy = np.float32(fy - np.float32(y0))
-        y1 = min(y0 + 1, fh - 1)
-        for x in range(width):
-            fx = (np.float32(x) + half) * np.float32(fw) / np.float32(width) - half
-            fx = np.float32(min(max(fx, np.float32(0.0)), np.float32(fw - 1)))
-            x0 = int(np.floor(fx))
-            wx = np.float32(fx - np.float32(x0))
-            x1 = min(x0 + 1, fw - 1)
-            for c in range(3):
-                s = lambda xx, yy: np.float32(rgb[yy, xx, c]) / np.float32(255.0)
-                top = s(x0, y0) * (one - wx) + s(x1, y0) * wx
-                bottom = s(x0, y1) * (one - wx) + s(x1, y1) * wx
-                out[c, y, x] = top * (one - wy) + bottom * wy
-    return out
-
-
 def sam_geometry(fw, fh, size):
     """SAM's ResizeLongestSide: the resized image's (width, height) inside size x size."""
     scale = size / max(fw, fh)
@@ -282,10 +257,12 @@ def sam_geometry(fw, fh, size):
 def sam_image(rgb, size):
     fh, fw, _ = rgb.shape
     nw, nh = sam_geometry(fw, fh, size)
-    resized = rgb_image(rgb, nh, nw)
+    # SAM's ResizeLongestSide.apply_image: torchvision's resize of a PIL image, i.e. Pillow's
+    # antialiased bilinear, rounded to uint8; then SAM's preprocess normalises in float32.
+    resized = np.asarray(Image.fromarray(rgb).resize((nw, nh), Image.BILINEAR)).astype(np.float32)
     out = np.zeros((3, size, size), dtype=np.float32)
     for c in range(3):
-        out[c, :nh, :nw] = (resized[c] * np.float32(255.0) - PIXEL_MEAN[c]) / PIXEL_STD[c]
+        out[c, :nh, :nw] = (resized[:, :, c] - PIXEL_MEAN[c]) / PIXEL_STD[c]
     return out[None]
 
 

@@ -4,7 +4,7 @@
 //! ONNX Runtime is loaded at run time (crate `ort`, feature `load-dynamic`) from the PyPI
 //! wheel's `libonnxruntime.so`, which `cargo xtask setup` installs (tools/setup-onnxruntime.sh);
 //! see [`runtime`] for where it is looked for. Building a backend does no I/O: the runtime and
-//! the models load on first use (or with `load()`), on a blocking thread, and every inference
+//! the models load when the engine connects the stack (`Grounder::connect`; the policy on first use or with `load()`), on a blocking thread, and every inference
 //! runs there too. Errors name the file and, for a model without the configured input or
 //! output, list what the model has. See docs/onnx.md.
 
@@ -12,12 +12,14 @@ pub mod model;
 mod policy;
 pub mod runtime;
 mod sam;
+pub mod sam_crop_check;
 pub mod sam_geometry;
+pub mod sam_resize;
 
 use ace_core::{Error, Registry, Result};
 
 pub use policy::{OnnxPolicy, OnnxPolicyConfig};
-pub use sam::{OnnxSamConfig, OnnxSamGrounder, SAM_PIXEL_MEAN, SAM_PIXEL_STD};
+pub use sam::{MaskSelection, OnnxSamConfig, OnnxSamGrounder, SAM_PIXEL_MEAN, SAM_PIXEL_STD};
 
 /// Registers `[policy] kind = "onnx"` and `[grounder] kind = "onnx-sam"`.
 pub fn register(registry: &mut Registry) {

@@ -15,6 +15,7 @@ use tokio::sync::Mutex;
 
 use super::model::{OnnxModel, TensorData};
 use super::policy::default_threads;
+use super::sam_crop_check;
 use super::sam_geometry::{Placement, Resize};
 use super::{blocking, runtime};
 
@@ -74,6 +75,23 @@ pub struct OnnxSamConfig {
     /// the path set at build time (what `cargo xtask setup` installs).
     #[serde(default)]
     pub runtime_library: Option<PathBuf>,
+    /// Which of a multi-mask decoder's masks become candidates (see [`MaskSelection`]).
+    #[serde(default)]
+    pub mask_selection: MaskSelection,
+}
+
+/// Which masks of a decoder with several mask tokens (SAM's K = 4 export) are offered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MaskSelection {
+    /// Segment Anything's convention (`SamPredictor`, multimask output; the single-mask
+    /// export's `select_masks`): one click → tokens 1…K−1 ranked by predicted IoU (token 0 is
+    /// trained for several clicks and is ambiguous for one); several clicks → token 0 alone.
+    #[default]
+    Sam,
+    /// Every token whose mask holds the most clicks, ranked by predicted IoU (ace 0.1's rule;
+    /// it may offer token 0 for one click).
+    MostClicks,
 }
 
 fn default_encoder_input() -> String {
@@ -107,6 +125,7 @@ impl OnnxSamConfig {
             pixel_std: SAM_PIXEL_STD,
             threads: default_threads(),
             runtime_library: None,
+            mask_selection: MaskSelection::default(),
         }
     }
 
@@ -220,20 +239,25 @@ impl Models {
     }
 }
 
-/// Which frame an embedding was computed for.
+/// Which image an embedding was computed for: its size and a hash of every pixel. Not the
+/// camera's name and sequence number: a replay, a lab's own camera or a restarted count repeats
+/// those for different images, and an embedding of the wrong image is a silent wrong answer.
+/// Hashing a 320×240 frame takes ~0.1 ms, against ~1 s (MobileSAM) to ~12 s (vit_b) of
+/// encoding; a 64-bit hash makes a collision between two frames of one run negligible.
 #[derive(Debug, Clone, PartialEq, Eq)]
 struct FrameKey {
-    camera: String,
-    sequence: u64,
     size: (u32, u32),
+    pixels: u64,
 }
 
 impl FrameKey {
     fn of(frame: &Frame) -> Self {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        frame.rgb.as_raw().hash(&mut h);
         FrameKey {
-            camera: frame.camera.clone(),
-            sequence: frame.sequence,
             size: frame.size(),
+            pixels: h.finish(),
         }
     }
 }
@@ -243,6 +267,8 @@ struct State {
     models: Option<Models>,
     /// The embedding of the last frame encoded.
     cache: Option<(FrameKey, TensorData)>,
+    /// Frame sizes whose crop the decoder was seen to get right ([`sam_crop_check`]).
+    crop_ok: Vec<(usize, usize)>,
 }
 
 /// The raw decoder answer for one query on one frame.
@@ -252,7 +278,8 @@ struct Decoded {
     placement: Placement,
 }
 
-/// The ONNX SAM grounder. Nothing is loaded until the first `segment`.
+/// The ONNX SAM grounder. The models load at [`Grounder::connect`] (the engine calls it when a
+/// task starts) or the first `segment`.
 #[derive(Debug)]
 pub struct OnnxSamGrounder {
     cfg: Arc<OnnxSamConfig>,
@@ -377,9 +404,32 @@ fn decode(
             TensorData::new([2], vec![fh as f32, fw as f32]),
         ));
     }
-    let mut out = models.decoder.run(inputs, &[names::MASKS, names::IOU])?;
+    // The first decode on a frame size also asks for the low-res masks, to check the crop.
+    let check_crop = models
+        .decoder
+        .output(sam_crop_check::LOW_RES_MASKS)
+        .is_some()
+        && !state.crop_ok.contains(&(fw, fh));
+    let mut wanted = vec![names::MASKS, names::IOU];
+    if check_crop {
+        wanted.push(sam_crop_check::LOW_RES_MASKS);
+    }
+    let mut out = models.decoder.run(inputs, &wanted)?;
+    let low = check_crop.then(|| out.pop().expect("three outputs"));
     let iou = out.pop().expect("two outputs");
     let masks = out.pop().expect("two outputs");
+    if let Some(low) = low {
+        if let Some(a) = sam_crop_check::agreement(&masks, &low, &placement)
+            && a < sam_crop_check::MIN_IOU
+        {
+            return Err(Error::config(format!(
+                "{DECODER} `{}`: on this {fw}x{fh} frame its masks overlap SAM's post-processing of its own low-res masks by IoU {:.2} only: it crops them for another frame shape. This is what segment-anything 1.0's exporter (the PyPI release) makes: it bakes the export's dummy image size into the decoder (facebookresearch/segment-anything#56). Export it again from SAM's main branch, or as docs/onnx.md shows",
+                cfg.decoder.display(),
+                a
+            )));
+        }
+        state.crop_ok.push((fw, fh));
+    }
     let k = match masks.shape.as_slice() {
         [1, k, h, w] if *k > 0 && *h > 0 && *w > 0 => *k,
         other => {
@@ -403,9 +453,15 @@ fn decode(
     })
 }
 
-/// Frame-sized candidates from the decoder's logits: kept when they hold the most prompt
-/// points any mask holds, sorted by predicted IoU.
-fn candidates(d: &Decoded, query: &GroundQuery, frame_size: (u32, u32)) -> Vec<Candidate> {
+/// Frame-sized candidates from the decoder's logits, best first, chosen by `selection`. Each
+/// carries its mask token (`mask_token`) and the decoder's raw predicted IoU (`predicted_iou`)
+/// in its metadata; the score is that IoU clamped to `[0, 1]`.
+fn candidates(
+    d: &Decoded,
+    query: &GroundQuery,
+    frame_size: (u32, u32),
+    selection: MaskSelection,
+) -> Vec<Candidate> {
     let (fw, fh) = frame_size;
     let (mh, mw) = (d.masks.shape[2], d.masks.shape[3]);
     let lookup = d.placement.mask_lookup((mw, mh));
@@ -415,12 +471,18 @@ fn candidates(d: &Decoded, query: &GroundQuery, frame_size: (u32, u32)) -> Vec<C
     } else {
         query.text.clone()
     };
-    let mut found: Vec<(usize, BinaryMask, f32)> = d
-        .masks
-        .data
-        .chunks_exact(plane)
-        .zip(&d.iou)
-        .map(|(logits, iou)| {
+    let tokens = d.iou.len();
+    let clicks = query.points.len();
+    // SAM's rule picks tokens before looking at the masks; `MostClicks` looks at them first.
+    let offered: Vec<usize> = match selection {
+        MaskSelection::Sam if tokens > 1 && clicks == 1 => (1..tokens).collect(),
+        MaskSelection::Sam if tokens > 1 => vec![0],
+        _ => (0..tokens).collect(),
+    };
+    let mut found: Vec<(usize, usize, BinaryMask, f32)> = offered
+        .into_iter()
+        .map(|t| {
+            let logits = &d.masks.data[t * plane..(t + 1) * plane];
             let mask = BinaryMask::from_fn(fw, fh, |x, y| logits[lookup.index(x, y)] > 0.0);
             let held = query
                 .points
@@ -434,22 +496,29 @@ fn candidates(d: &Decoded, query: &GroundQuery, frame_size: (u32, u32)) -> Vec<C
                         && mask.get(x as u32, y as u32)
                 })
                 .count();
-            let score = if iou.is_finite() {
-                iou.clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (held, mask, score)
+            (t, held, mask, d.iou[t])
         })
-        .filter(|(_, m, _)| !m.is_empty())
+        .filter(|(_, _, m, _)| !m.is_empty())
         .collect();
-    let best = found.iter().map(|(h, _, _)| *h).max().unwrap_or(0);
-    found.retain(|(h, _, _)| *h == best);
-    found.sort_by(|a, b| b.2.total_cmp(&a.2));
+    if selection == MaskSelection::MostClicks {
+        let best = found.iter().map(|f| f.1).max().unwrap_or(0);
+        found.retain(|f| f.1 == best);
+    }
+    let score = |iou: f32| {
+        if iou.is_finite() {
+            iou.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    // Ranked by the raw prediction, as SAM ranks (clamping would tie the ones above 1).
+    found.sort_by(|a, b| score(b.3).total_cmp(&score(a.3)).then(b.3.total_cmp(&a.3)));
     found
         .into_iter()
-        .map(|(_, mask, score)| {
-            let mut c = Candidate::new(mask, score, label.clone());
+        .map(|(token, _, mask, iou)| {
+            let mut c = Candidate::new(mask, score(iou), label.clone())
+                .with_metadata("mask_token", token as u64)
+                .with_metadata("predicted_iou", f64::from(iou));
             c.object_id = query.object_id.clone();
             c
         })
@@ -468,6 +537,10 @@ impl Grounder for OnnxSamGrounder {
             ),
             [Capability::PointPrompts],
         )
+    }
+
+    async fn connect(&self) -> Result<()> {
+        self.load().await
     }
 
     async fn segment(&self, frame: &Frame, query: &GroundQuery) -> Result<Vec<Candidate>> {
@@ -496,7 +569,12 @@ impl Grounder for OnnxSamGrounder {
             decode(&cfg, &mut guard, copy, key, &points, &runs)
         })
         .await??;
-        Ok(candidates(&decoded, query, (fw, fh)))
+        Ok(candidates(
+            &decoded,
+            query,
+            (fw, fh),
+            self.cfg.mask_selection,
+        ))
     }
 }
 
@@ -519,8 +597,8 @@ mod tests {
     }
 
     #[test]
-    fn candidates_keep_masks_holding_the_click_sorted_by_iou() {
-        // Three 4x4 masks over a 4x4 frame: 0 holds the click, 1 does not, 2 holds it too.
+    fn candidates_follow_sams_multimask_convention_or_the_most_clicks() {
+        // Four 4x4 masks over a 4x4 frame: 0, 2 and 3 hold the click at (1, 1), 1 does not.
         let on = |f: &dyn Fn(usize, usize) -> bool| -> Vec<f32> {
             (0..16)
                 .map(|i| if f(i % 4, i / 4) { 1.0 } else { -1.0 })
@@ -529,19 +607,46 @@ mod tests {
         let mut data = on(&|x, _| x < 2);
         data.extend(on(&|x, _| x >= 3));
         data.extend(on(&|x, y| x < 2 && y < 2));
+        data.extend(on(&|_, _| true));
         let d = Decoded {
-            masks: TensorData::new([1, 3, 4, 4], data),
-            iou: vec![0.5, 0.99, 1.7],
+            masks: TensorData::new([1, 4, 4, 4], data),
+            iou: vec![0.9, 0.99, 1.7, 0.3],
             placement: Placement::new((4, 4), (4, 4), Resize::Stretch),
         };
-        let q = GroundQuery::new("", ace_core::TargetKind::Object)
-            .with_points(vec![PixelPoint::new(1.0, 1.0)])
-            .with_object_id("cube_3");
-        let c = candidates(&d, &q, (4, 4));
-        assert_eq!(c.len(), 2);
+        let click = |n: usize| {
+            GroundQuery::new("", ace_core::TargetKind::Object)
+                .with_points(vec![PixelPoint::new(1.0, 1.0); n])
+                .with_object_id("cube_3")
+        };
+        let tokens = |c: &[Candidate]| -> Vec<u64> {
+            c.iter()
+                .map(|c| c.metadata["mask_token"].as_u64().unwrap())
+                .collect()
+        };
+        // SAM, one click: tokens 1–3 by predicted IoU, token 0 never.
+        let c = candidates(&d, &click(1), (4, 4), MaskSelection::Sam);
+        assert_eq!(tokens(&c), [2, 1, 3]);
         assert_eq!((c[0].score, c[0].mask.area()), (1.0, 4));
-        assert_eq!((c[1].score, c[1].mask.area()), (0.5, 8));
+        assert_eq!(c[0].metadata["predicted_iou"].as_f64(), Some(1.7f32 as f64));
         assert_eq!(c[0].object_id.as_deref(), Some("cube_3"));
         assert_eq!(c[0].label, "point prompt");
+        // SAM, several clicks: token 0 alone.
+        assert_eq!(
+            tokens(&candidates(&d, &click(2), (4, 4), MaskSelection::Sam)),
+            [0]
+        );
+        // Most clicks: every mask holding the click, by IoU.
+        let c = candidates(&d, &click(1), (4, 4), MaskSelection::MostClicks);
+        assert_eq!(tokens(&c), [2, 0, 3]);
+        // A single-mask decoder's one mask is the answer either way.
+        let single = Decoded {
+            masks: TensorData::new([1, 1, 4, 4], on(&|x, _| x < 2)),
+            iou: vec![0.8],
+            placement: Placement::new((4, 4), (4, 4), Resize::Stretch),
+        };
+        assert_eq!(
+            tokens(&candidates(&single, &click(1), (4, 4), MaskSelection::Sam)),
+            [0]
+        );
     }
 }

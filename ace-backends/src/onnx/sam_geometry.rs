@@ -4,8 +4,6 @@
 use ace_core::{Frame, PixelPoint};
 use serde::Deserialize;
 
-use crate::policy_io;
-
 /// How a frame is fitted into the encoder's input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -49,19 +47,19 @@ impl Placement {
         }
     }
 
-    /// The encoder input `f32[3, H, W]`: the frame resized bilinearly, `(v·255 − mean) / std`
-    /// per channel (SAM's pixel statistics are on the 0..255 scale), zero padding.
+    /// The encoder input `f32[3, H, W]`: the frame resized as SAM's preprocessing does
+    /// (Pillow's antialiased bilinear, rounded to bytes: [`super::sam_resize`]), then
+    /// `(v − mean) / std` per channel on the 0..255 scale, zero padding after normalising.
     pub fn image(&self, frame: &Frame, mean: [f32; 3], std: [f32; 3]) -> Vec<f32> {
         let (iw, ih) = self.input;
         let (rw, rh) = self.resized;
-        let resized = policy_io::rgb_image(frame, rh, rw);
+        let resized = super::sam_resize::resize_bilinear(&frame.rgb, rw, rh);
         let mut out = vec![0f32; 3 * iw * ih];
-        for c in 0..3 {
-            for y in 0..rh {
-                let src = &resized[c * rw * rh + y * rw..][..rw];
-                let dst = &mut out[c * iw * ih + y * iw..][..rw];
-                for (d, s) in dst.iter_mut().zip(src) {
-                    *d = (s * 255.0 - mean[c]) / std[c];
+        for y in 0..rh {
+            for x in 0..rw {
+                for c in 0..3 {
+                    let v = f32::from(resized[(y * rw + x) * 3 + c]);
+                    out[c * iw * ih + y * iw + x] = (v - mean[c]) / std[c];
                 }
             }
         }
