@@ -29,6 +29,8 @@ pub mod sim;
 pub mod sim_oracle;
 #[cfg(feature = "so101")]
 pub mod so101;
+#[cfg(feature = "tabletop")]
+pub mod tabletop;
 
 /// Registers every backend enabled in this build.
 pub fn register_builtin(registry: &mut Registry) {
