@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::Deserialize;
 
 use super::scene::LayoutConfig;
+use super::variation::VariationConfig;
 
 /// `[arm] kind = "mujoco"`: the simulated SO-101 and its table.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -14,6 +15,9 @@ pub struct MujocoArmConfig {
     pub scene: PathBuf,
     /// Which cubes an episode has and where they may start.
     pub layout: LayoutConfig,
+    /// How the scene's looks vary with the seed (cube colours, table, lights, camera pose,
+    /// distractors); all off by default.
+    pub variation: VariationConfig,
     /// Time one command takes, milliseconds (physics advances this much per `send`).
     pub control_period_ms: f64,
     /// Largest joint change per command, radians (the simulated `max_relative_target`).
@@ -31,6 +35,7 @@ impl Default for MujocoArmConfig {
         MujocoArmConfig {
             scene: PathBuf::from("../assets/scenes/number_cubes.xml"),
             layout: LayoutConfig::default(),
+            variation: VariationConfig::default(),
             control_period_ms: 20.0,
             max_step_rad: 0.1,
             rest_pose: [1.9, -1.0, 1.2, 1.0, 0.0],
@@ -107,6 +112,7 @@ impl MujocoArmConfig {
                 format!("expected metres in (0, 1], found {}", l.min_spacing),
             );
         }
+        self.variation.check(source)?;
         if let Some(n) = self
             .faults
             .nudge_m

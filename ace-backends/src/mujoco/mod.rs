@@ -12,6 +12,7 @@ pub mod config;
 mod font;
 mod render;
 pub mod scene;
+pub mod variation;
 mod world;
 
 use std::sync::Arc;

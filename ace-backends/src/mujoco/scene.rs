@@ -169,11 +169,7 @@ const ZONE_MARGIN_M: f64 = CUBE_SIZE;
 /// near a cube already placed, or where the arm cannot pick it top-down with margin to the
 /// policy's limit (the wrist roll the yaw asks for hardly changes the reach).
 fn spot_fault(cfg: &LayoutConfig, xy: [f64; 2], placed: &[PlacedCube]) -> Option<String> {
-    if cfg.avoid_zones
-        && KEEP_OUT.iter().any(|&(cx, cy, hx, hy)| {
-            (xy[0] - cx).abs() < hx + ZONE_MARGIN_M && (xy[1] - cy).abs() < hy + ZONE_MARGIN_M
-        })
-    {
+    if !clear_of_zones(cfg, xy) {
         return Some(format!(
             "inside a zone or within {ZONE_MARGIN_M} m of one (avoid_zones = true)"
         ));
@@ -198,6 +194,24 @@ fn spot_fault(cfg: &LayoutConfig, xy: [f64; 2], placed: &[PlacedCube]) -> Option
         ));
     }
     None
+}
+
+/// Whether a spot keeps the layout's distance from the zones (always, with `avoid_zones` off).
+pub(crate) fn clear_of_zones(cfg: &LayoutConfig, xy: [f64; 2]) -> bool {
+    !cfg.avoid_zones
+        || !KEEP_OUT.iter().any(|&(cx, cy, hx, hy)| {
+            (xy[0] - cx).abs() < hx + ZONE_MARGIN_M && (xy[1] - cy).abs() < hy + ZONE_MARGIN_M
+        })
+}
+
+/// A spot drawn uniformly in area over the layout's annulus sector around the shoulder.
+pub(crate) fn random_spot(cfg: &LayoutConfig, rng: &mut SeededRng) -> [f64; 2] {
+    let r2 = rng.range(cfg.radius[0].powi(2), cfg.radius[1].powi(2));
+    let r = r2.sqrt();
+    let az = rng
+        .range(-cfg.max_azimuth_deg, cfg.max_azimuth_deg)
+        .to_radians();
+    [SHOULDER_X + r * az.cos(), r * az.sin()]
 }
 
 /// The explicit layout of `[[arm.layout.place]]`, every spot checked.
@@ -262,13 +276,7 @@ pub fn layout(cfg: &LayoutConfig, seed: u64) -> Result<Vec<PlacedCube>> {
     for spec in chosen {
         let mut ok = None;
         for _ in 0..5000 {
-            // Uniform in area over the annulus sector.
-            let r2 = rng.range(cfg.radius[0].powi(2), cfg.radius[1].powi(2));
-            let r = r2.sqrt();
-            let az = rng
-                .range(-cfg.max_azimuth_deg, cfg.max_azimuth_deg)
-                .to_radians();
-            let xy = [SHOULDER_X + r * az.cos(), r * az.sin()];
+            let xy = random_spot(cfg, &mut rng);
             if spot_fault(cfg, xy, &placed).is_none() {
                 ok = Some(xy);
                 break;
@@ -345,8 +353,13 @@ pub struct AssembledScene {
     _textures: tempfile::TempDir,
 }
 
-/// Builds the episode's MJCF from the base scene and a layout.
-pub fn assemble(scene: &Path, cubes: Vec<PlacedCube>) -> Result<AssembledScene> {
+/// Builds the episode's MJCF from the base scene and a layout; `extra_bodies` (MJCF `<body>`
+/// elements, e.g. [`super::variation::distractors`]) go in after the cubes.
+pub fn assemble(
+    scene: &Path,
+    cubes: Vec<PlacedCube>,
+    extra_bodies: &str,
+) -> Result<AssembledScene> {
     let mut xml = read_with_includes(scene)?;
     let textures = tempfile::Builder::new()
         .prefix("ace-cube-textures-")
@@ -377,6 +390,7 @@ pub fn assemble(scene: &Path, cubes: Vec<PlacedCube>) -> Result<AssembledScene> 
         ));
     }
     insert_before_last(&mut xml, "</asset>", &assets, scene)?;
+    bodies.push_str(extra_bodies);
     insert_before_last(&mut xml, "</worldbody>", &bodies, scene)?;
     Ok(AssembledScene {
         xml,

@@ -21,6 +21,7 @@ use tokio::sync::oneshot;
 use super::config::{FaultConfig, MujocoArmConfig};
 use super::render::Renderer;
 use super::scene::{self, AssembledScene};
+use super::variation;
 use crate::kinematics::{ARM_JOINTS, JOINT_NAMES};
 use crate::sim::{SimTruth, SimWorld, TruthObject, TruthZone};
 
@@ -243,14 +244,18 @@ fn id(
 
 impl World {
     fn load(config: &Arc<MujocoArmConfig>, path: &std::path::Path, seed: u64) -> Result<Self> {
-        let cubes = scene::layout(&config.layout, seed)?;
-        let scene = scene::assemble(path, cubes)?;
-        let model = MjModel::from_xml_string(&scene.xml).map_err(|e| {
+        let mut cubes = scene::layout(&config.layout, seed)?;
+        let mut looks = variation::rng(seed);
+        variation::recolour(&config.variation, &mut cubes, &mut looks);
+        let extra = variation::distractors(&config.variation, &config.layout, &cubes, &mut looks)?;
+        let scene = scene::assemble(path, cubes, &extra)?;
+        let mut model = MjModel::from_xml_string(&scene.xml).map_err(|e| {
             Error::config(format!(
                 "{}: MuJoCo could not load the scene: {e}",
                 path.display()
             ))
         })?;
+        variation::apply(&config.variation, &mut model, &mut looks);
         let model = Arc::new(model);
         let mut data = MjData::new(model.clone());
         let jnt = MjtObjBase::mjOBJ_JOINT;
