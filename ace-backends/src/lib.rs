@@ -15,12 +15,14 @@ pub mod kinematics;
 pub mod mask_ik;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+pub mod names;
 #[cfg(feature = "onnx")]
 pub mod onnx;
 #[cfg(feature = "openai")]
 pub mod openai;
 #[cfg(any(feature = "candle", feature = "onnx"))]
 pub mod policy_io;
+pub mod quad;
 pub mod rng;
 #[cfg(feature = "rules")]
 pub mod rules;
@@ -51,6 +53,8 @@ pub fn register_builtin(registry: &mut Registry) {
     diffusion::register(registry);
     #[cfg(feature = "onnx")]
     onnx::register(registry);
+    #[cfg(feature = "tabletop")]
+    tabletop::register(registry);
     let _ = registry;
 }
 

@@ -168,3 +168,223 @@ fn a_variation_out_of_range_is_a_config_error_naming_the_key() {
         "{e}"
     );
 }
+
+/// The scene's zones as a lab would measure them: `[[grounder.zones]]` of the pixel configs.
+const ZONES: &str = r#"
+[[zones]]
+name = "left_area"
+centre = [0.14, -0.14]
+half = [0.07, 0.05]
+[[zones]]
+name = "right_area"
+centre = [0.14, 0.14]
+half = [0.07, 0.05]
+[[zones]]
+name = "assembly_strip"
+centre = [0.22, 0.0]
+half = [0.025, 0.115]
+[[zones]]
+name = "slot_1"
+centre = [0.22, -0.09]
+half = [0.016, 0.016]
+[[zones]]
+name = "slot_3"
+centre = [0.22, 0.0]
+half = [0.016, 0.016]
+"#;
+
+#[cfg(feature = "sim-oracle")]
+#[tokio::test]
+async fn zones_project_where_the_simulator_draws_them_even_from_a_moved_camera() {
+    use ace_core::{GroundQuery, Grounder, TargetKind};
+    let mut t: toml::Table = toml::from_str(ZONES).unwrap();
+    t.insert(
+        "classifier".into(),
+        toml::Value::String("unused.onnx".into()),
+    );
+    let cfg: ace_backends::tabletop::TabletopConfig = t.try_into().unwrap();
+    let g = ace_backends::tabletop::TabletopGrounder::new(cfg).unwrap();
+    for (seed, arm) in [(1, toml::Table::new()), (2, varied())] {
+        // The simulator's own zone masks, from its truth (only the test reads it).
+        let mut r = Registry::new();
+        ace_backends::register_builtin(&mut r);
+        let ctx = BuildContext::new(".", seed);
+        let mut a = arm;
+        a.insert(
+            "scene".into(),
+            toml::Value::String(scene().display().to_string()),
+        );
+        let mut arm = r
+            .build_arm(&SlotConfig::new(Slot::Arm, "mujoco", a), &ctx)
+            .unwrap();
+        let mut camera = r
+            .build_camera(
+                &SlotConfig::new(Slot::Camera, "mujoco", toml::Table::new()),
+                &ctx,
+            )
+            .unwrap();
+        arm.connect().await.unwrap();
+        let frame = camera.capture().await.unwrap();
+        let world = ace_backends::sim::sim_world(&ctx, "test").unwrap();
+        let truth = world.truth().await.unwrap();
+        for (name, text) in [
+            ("left_area", "the left side"),
+            ("slot_1", "slot 1"),
+            ("slot_3", "Slot 3"),
+            ("assembly_strip", "the strip"),
+        ] {
+            let z = truth.zones.iter().find(|z| z.name == name).unwrap();
+            let want = ace_backends::sim_oracle::zone_region(world.as_ref(), &frame, z).unwrap();
+            let got = g
+                .segment(&frame, &GroundQuery::new(text, TargetKind::Zone))
+                .await
+                .unwrap();
+            assert_eq!(got.len(), 1, "{name}");
+            let iou = got[0].mask.iou(&want).unwrap();
+            assert!(iou > 0.97, "seed {seed} {name}: IoU {iou}");
+        }
+        let none = g
+            .segment(&frame, &GroundQuery::new("slot 9", TargetKind::Zone))
+            .await
+            .unwrap();
+        assert!(none.is_empty(), "an unknown zone is nothing found");
+    }
+}
+
+#[test]
+fn tabletop_config_errors_name_the_key() {
+    let mut t: toml::Table = toml::from_str("min_probability = 1.5").unwrap();
+    t.insert("classifier".into(), toml::Value::String("c.onnx".into()));
+    let cfg: ace_backends::tabletop::TabletopConfig = t.try_into().unwrap();
+    let e = ace_backends::tabletop::TabletopGrounder::new(cfg).unwrap_err();
+    assert!(e.to_string().contains("min_probability"), "{e}");
+    let bad: Result<ace_backends::tabletop::TabletopConfig, _> =
+        toml::from_str("classifier = \"c.onnx\"\nthreshold = 0.5");
+    assert!(bad.unwrap_err().to_string().contains("threshold"));
+}
+
+/// The committed classifier, with the zones above.
+fn tabletop() -> ace_backends::tabletop::TabletopGrounder {
+    let mut t: toml::Table = toml::from_str(ZONES).unwrap();
+    t.insert(
+        "classifier".into(),
+        toml::Value::String(
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../assets/models/tabletop/classifier.onnx"
+            )
+            .into(),
+        ),
+    );
+    ace_backends::tabletop::TabletopGrounder::new(t.try_into().unwrap()).unwrap()
+}
+
+#[tokio::test]
+async fn the_tabletop_grounder_names_and_finds_cubes_from_pixels() {
+    use ace_core::{GroundQuery, Grounder, TargetKind};
+    let g = tabletop();
+    g.connect().await.unwrap();
+    let (mut named, mut visible, mut found, mut clicked) = (0, 0, 0, 0);
+    // Scenes the classifier was not trained on (its data seeds are 1–4 × 1 000 003 + i).
+    for (seed, arm) in (100..104)
+        .map(|s| (s, toml::Table::new()))
+        .chain((200..204).map(|s| (s, varied())))
+    {
+        let frame = frame(seed, arm).await;
+        let seg = frame.segmentation.as_ref().unwrap();
+        let records = g.survey(&frame).await.unwrap();
+        for (&id, name) in &seg.labels {
+            if !name.starts_with("cube_") {
+                continue;
+            }
+            let truth = seg.mask_of(id);
+            if truth.area() < 120 {
+                continue; // mostly hidden: no fair test of identity
+            }
+            visible += 1;
+            if records.iter().any(|r| {
+                &r.id == name
+                    && r.last_mask
+                        .as_ref()
+                        .is_some_and(|m| m.iou(&truth).unwrap() > 0.6)
+            }) {
+                named += 1;
+            }
+            let symbol = &records
+                .iter()
+                .find(|r| &r.id == name)
+                .map(|r| r.attributes["value"].clone());
+            let text = format!(
+                "the {} cube",
+                symbol
+                    .clone()
+                    .unwrap_or_else(|| name.trim_start_matches("cube_").to_string())
+            );
+            let q = GroundQuery::new(text, TargetKind::Object).with_object_id(name.clone());
+            let c = g.segment(&frame, &q).await.unwrap();
+            if c.first().is_some_and(|c| {
+                c.mask.iou(&truth).unwrap() > 0.6 && c.score > 0.5 && c.score <= 1.0
+            }) {
+                found += 1;
+            }
+            // A click on it names it, whatever the text.
+            let centre = truth.centroid().unwrap();
+            let q = GroundQuery::new("that one", TargetKind::Object).with_points(vec![centre]);
+            let c = g.segment(&frame, &q).await.unwrap();
+            if c.first()
+                .is_some_and(|c| c.object_id.as_deref() == Some(name.as_str()))
+            {
+                clicked += 1;
+            }
+        }
+    }
+    eprintln!(
+        "{named}/{visible} named by survey, {found}/{visible} found by query, {clicked}/{visible} by click"
+    );
+    assert!(named * 100 >= visible * 90, "{named}/{visible} named");
+    assert!(found * 100 >= visible * 90, "{found}/{visible} found");
+    assert!(clicked * 100 >= visible * 90, "{clicked}/{visible} clicked");
+}
+
+#[tokio::test]
+async fn what_the_tabletop_grounder_cannot_read_is_said_not_guessed() {
+    use ace_core::{ErrorKind, GroundQuery, Grounder, TargetKind};
+    let g = tabletop();
+    let frame = frame(100, toml::Table::new()).await;
+    let e = g
+        .segment(
+            &frame,
+            &GroundQuery::new("the red block", TargetKind::Object),
+        )
+        .await
+        .unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Unsupported);
+    assert!(e.to_string().contains("symbol"), "{e}");
+    // A cube the scene does not have is nothing found, not another cube.
+    let seg = frame.segmentation.as_ref().unwrap();
+    let absent = ["0", "1", "2", "3", "4", "5", "6", "7", "8", "9"]
+        .into_iter()
+        .find(|d| !seg.labels.values().any(|n| n == &format!("cube_{d}")))
+        .unwrap();
+    let c = g
+        .segment(
+            &frame,
+            &GroundQuery::new(format!("the {absent} cube"), TargetKind::Object),
+        )
+        .await
+        .unwrap();
+    assert!(
+        c.is_empty() || c[0].score < 0.9,
+        "{absent}: {:?}",
+        c.iter().map(|c| c.score).collect::<Vec<_>>()
+    );
+    // A missing model is named at connect.
+    let mut t: toml::Table = toml::from_str(ZONES).unwrap();
+    t.insert(
+        "classifier".into(),
+        toml::Value::String("/nonexistent/classifier.onnx".into()),
+    );
+    let g = ace_backends::tabletop::TabletopGrounder::new(t.try_into().unwrap()).unwrap();
+    let e = g.connect().await.unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/"), "{e}");
+}

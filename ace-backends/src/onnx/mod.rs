@@ -8,6 +8,7 @@
 //! runs there too. Errors name the file and, for a model without the configured input or
 //! output, list what the model has. See docs/onnx.md.
 
+pub(crate) mod frame_key;
 pub mod model;
 mod policy;
 pub mod runtime;

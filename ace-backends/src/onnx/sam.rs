@@ -13,6 +13,7 @@ use async_trait::async_trait;
 use serde::Deserialize;
 use tokio::sync::Mutex;
 
+use super::frame_key::FrameKey;
 use super::model::{OnnxModel, TensorData};
 use super::policy::default_threads;
 use super::sam_crop_check;
@@ -236,29 +237,6 @@ impl Models {
             input,
             mask_input,
         })
-    }
-}
-
-/// Which image an embedding was computed for: its size and a hash of every pixel. Not the
-/// camera's name and sequence number: a replay, a lab's own camera or a restarted count repeats
-/// those for different images, and an embedding of the wrong image is a silent wrong answer.
-/// Hashing a 320×240 frame takes ~0.1 ms, against ~1 s (MobileSAM) to ~12 s (vit_b) of
-/// encoding; a 64-bit hash makes a collision between two frames of one run negligible.
-#[derive(Debug, Clone, PartialEq, Eq)]
-struct FrameKey {
-    size: (u32, u32),
-    pixels: u64,
-}
-
-impl FrameKey {
-    fn of(frame: &Frame) -> Self {
-        use std::hash::{Hash, Hasher};
-        let mut h = std::collections::hash_map::DefaultHasher::new();
-        frame.rgb.as_raw().hash(&mut h);
-        FrameKey {
-            size: frame.size(),
-            pixels: h.finish(),
-        }
     }
 }
 

@@ -13,7 +13,7 @@ use async_trait::async_trait;
 use serde::Deserialize;
 
 use super::grounder::{matching_objects, object_mask, zone_mask};
-use super::names::canonical_zone;
+use crate::names::canonical_zone;
 use crate::sim::SimWorld;
 
 /// How the simulated human answers a wrong mask.

@@ -10,7 +10,7 @@ use ace_core::{
 use async_trait::async_trait;
 use serde::Deserialize;
 
-use super::names::{canonical_zone, symbols_in};
+use crate::names::{canonical_zone, symbols_in};
 use crate::rng::SeededRng;
 use crate::sim::{SimTruth, SimWorld, TruthZone};
 
@@ -107,23 +107,8 @@ pub(crate) fn zone_mask(world: &dyn SimWorld, frame: &Frame, z: &TruthZone) -> O
         .map(|(sx, sy)| world.project(frame, [c[0] + sx * z.half[0], c[1] + sy * z.half[1], c[2]]))
         .collect::<Option<Vec<_>>>()?;
     let (w, h) = frame.size();
-    // A convex quad: a pixel is inside when it is on the same side of all four edges.
-    let inside = |x: f32, y: f32| {
-        let mut sign = 0.0f32;
-        for i in 0..4 {
-            let (a, b) = (corners[i], corners[(i + 1) % 4]);
-            let cross = (b.x - a.x) * (y - a.y) - (b.y - a.y) * (x - a.x);
-            if cross != 0.0 {
-                if sign == 0.0 {
-                    sign = cross.signum();
-                } else if cross.signum() != sign {
-                    return false;
-                }
-            }
-        }
-        true
-    };
-    Some(BinaryMask::from_fn(w, h, |x, y| inside(x as f32, y as f32)))
+    let corners: [PixelPoint; 4] = corners.try_into().ok()?;
+    Some(crate::quad::fill_convex_quad(w, h, &corners))
 }
 
 /// The objects a query means, by id, symbol or text.

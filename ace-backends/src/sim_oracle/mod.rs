@@ -5,7 +5,8 @@
 
 mod approver;
 mod grounder;
-pub mod names;
+/// How people name cubes and zones (moved to [`crate::names`]; kept here for old paths).
+pub use crate::names;
 mod tracker;
 
 use ace_core::Registry;
