@@ -263,7 +263,26 @@ pub(crate) fn replan(
         local,
     };
     revise_active(&ctx, req, &mut plan, &mut notes)?;
-    finish(plan, &rules_now, &z, &mut ids, notes, local)
+    // A cube the task moves that can no longer be found leaves its constraint unchecked: the
+    // other cubes still go where they belong, but the task is not finished when they are.
+    let unchecked: Vec<String> = ev
+        .lost
+        .iter()
+        .filter(|id| {
+            req.workflow
+                .done()
+                .chain(req.workflow.remaining())
+                .any(|g| g.pick.object_id.as_ref() == Some(*id))
+        })
+        .map(|id| {
+            cubes
+                .iter()
+                .find(|c| &c.id == id)
+                .map(Cube::text)
+                .unwrap_or_else(|| id.clone())
+        })
+        .collect();
+    finish(plan, &rules_now, &z, &mut ids, notes, local, &unchecked)
 }
 
 /// The steps of a revision: (old step id, cube, side).
@@ -491,7 +510,15 @@ fn finish(
     ids: &mut Ids,
     mut notes: Vec<String>,
     local: bool,
+    unchecked: &[String],
 ) -> Result<Plan> {
+    if plan.is_empty() && !unchecked.is_empty() {
+        return Err(Error::unsupported(format!(
+            "{} cannot be found, so I cannot tell whether it is where the instruction says: the task is not finished",
+            unchecked.join(" and ")
+        ))
+        .with_operation("Planner::replan"));
+    }
     let mut steps = Vec::new();
     for (old, c, side) in &plan {
         let v = c.part.num().unwrap_or_default();

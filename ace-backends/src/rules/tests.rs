@@ -966,6 +966,29 @@ fn global_feedback_revises_every_remaining_step() {
     assert!(p.message.unwrap().contains("1 + 6 = 7 is complete"));
 }
 
+/// A false success the pixel grounder found: the last cube to move could not be found, the
+/// planner skipped it and said "Every cube is where its constraint says", and the run ended
+/// Succeeded with that cube on the wrong side.
+#[test]
+fn a_lost_cube_leaves_a_retrieval_task_unfinished_not_done() {
+    let instr = "put the cubes smaller than 4 on the left and the others on the right";
+    let mut t = Task::new(instr, table());
+    while t.workflow.remaining().count() > 1 {
+        t.succeed();
+    }
+    let last = t.workflow.active().unwrap().pick.object_id.clone().unwrap();
+    t.lose(&last);
+    let e = t
+        .replan(scene_change("the last cube"), ReplanScope::Global)
+        .unwrap_err();
+    assert_eq!(e.kind(), ace_core::ErrorKind::Unsupported);
+    let text = e.to_string();
+    assert!(
+        text.contains("cannot be found") && text.contains("not finished"),
+        "{text}"
+    );
+}
+
 #[test]
 fn retrieval_revisions() {
     let instr = "put the cubes smaller than 4 on the left and the others on the right";
