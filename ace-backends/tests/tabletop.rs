@@ -388,3 +388,34 @@ async fn what_the_tabletop_grounder_cannot_read_is_said_not_guessed() {
     let e = g.connect().await.unwrap_err();
     assert!(e.to_string().contains("/nonexistent/"), "{e}");
 }
+
+/// Cubes set down side by side in one area (5 mm apart) are two objects, not one: found when
+/// the pixel grounder lost the 6 of a retrieval run (merged with the 5 beside it).
+#[tokio::test]
+async fn cubes_standing_close_together_are_separate_proposals() {
+    let cfg = ProposalConfig::default();
+    for (dx, dy) in [(0.03, 0.0), (0.0, 0.03), (0.03, 0.03)] {
+        let layout: toml::Table = toml::from_str(&format!(
+            "[layout]\navoid_zones = false\nmin_spacing = 0.02\nplace = [{{ cube = \"5\", xy = [0.14, 0.13] }}, {{ cube = \"6\", xy = [{}, {}] }}]",
+            0.14 + dx,
+            0.13 + dy
+        ))
+        .unwrap();
+        let frame = frame(1, layout).await;
+        let seg = frame.segmentation.as_ref().unwrap();
+        let props = propose(&frame, &cfg).unwrap();
+        for name in ["cube_5", "cube_6"] {
+            let id = *seg.labels.iter().find(|(_, n)| *n == name).unwrap().0;
+            let truth = seg.mask_of(id);
+            let best = props
+                .iter()
+                .map(|p| p.mask.iou(&truth).unwrap())
+                .fold(0.0f32, f32::max);
+            assert!(
+                best >= 0.7,
+                "({dx}, {dy}) {name}: best proposal IoU {best:.2} of {} proposals",
+                props.len()
+            );
+        }
+    }
+}

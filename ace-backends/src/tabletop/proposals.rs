@@ -100,38 +100,11 @@ pub fn propose(frame: &Frame, cfg: &ProposalConfig) -> Result<Vec<Proposal>> {
         .iter()
         .map(|p| p.is_some_and(|p| p.z - cfg.table_z >= cfg.min_height))
         .collect();
-    let mut label = vec![u32::MAX; w * h];
     let mut out = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..w * h {
-        if !above[start] || label[start] != u32::MAX {
-            continue;
+    for region_pixels in components(&above, &points, w, h, cfg.max_step) {
+        for part in split_by_top_faces(&region_pixels, &points, w, h, cfg) {
+            out.push(region(&part, &points, w, h, cfg));
         }
-        let id = out.len() as u32;
-        let mut pixels = Vec::new();
-        label[start] = id;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            pixels.push(i);
-            let p = points[i].expect("above implies a point");
-            let (x, y) = (i % w, i / w);
-            let neighbours = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < w).then(|| i + 1),
-                (y > 0).then(|| i - w),
-                (y + 1 < h).then(|| i + w),
-            ];
-            for j in neighbours.into_iter().flatten() {
-                if above[j]
-                    && label[j] == u32::MAX
-                    && (points[j].expect("above implies a point") - p).norm() <= cfg.max_step
-                {
-                    label[j] = id;
-                    stack.push(j);
-                }
-            }
-        }
-        out.push(region(&pixels, &points, w, h, cfg));
     }
     let mut kept: Vec<Proposal> = out
         .into_iter()
@@ -140,6 +113,104 @@ pub fn propose(frame: &Frame, cfg: &ProposalConfig) -> Result<Vec<Proposal>> {
         .collect();
     kept.sort_by_key(|p| std::cmp::Reverse(p.mask.area()));
     Ok(kept)
+}
+
+/// The 4-connected regions of `member` pixels whose neighbouring points are within `max_step`.
+fn components(
+    member: &[bool],
+    points: &[Option<Point3<f64>>],
+    w: usize,
+    h: usize,
+    max_step: f64,
+) -> Vec<Vec<usize>> {
+    let mut seen = vec![false; w * h];
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if !member[start] || seen[start] {
+            continue;
+        }
+        let mut pixels = Vec::new();
+        seen[start] = true;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            pixels.push(i);
+            let p = points[i].expect("members have points");
+            let (x, y) = (i % w, i / w);
+            let neighbours = [
+                (x > 0).then(|| i - 1),
+                (x + 1 < w).then(|| i + 1),
+                (y > 0).then(|| i - w),
+                (y + 1 < h).then(|| i + w),
+            ];
+            for j in neighbours.into_iter().flatten() {
+                if member[j]
+                    && !seen[j]
+                    && (points[j].expect("members have points") - p).norm() <= max_step
+                {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        out.push(pixels);
+    }
+    out
+}
+
+/// Points within this of a region's highest point are its top faces, metres.
+const TOP_BAND_M: f64 = 0.006;
+
+/// Objects standing close together can join into one region through their side faces, but
+/// their top faces stay apart: a region with two or more separate top faces is split, each of
+/// its pixels going to the top face nearest it on the table.
+fn split_by_top_faces(
+    pixels: &[usize],
+    points: &[Option<Point3<f64>>],
+    w: usize,
+    h: usize,
+    cfg: &ProposalConfig,
+) -> Vec<Vec<usize>> {
+    let z = |i: usize| points[i].expect("region pixels have points").z;
+    let top = pixels.iter().map(|&i| z(i)).fold(f64::MIN, f64::max);
+    let mut member = vec![false; w * h];
+    for &i in pixels {
+        member[i] = z(i) >= top - TOP_BAND_M;
+    }
+    let faces: Vec<Vec<usize>> = components(&member, points, w, h, cfg.max_step.min(0.004))
+        .into_iter()
+        .filter(|f| f.len() >= cfg.min_pixels)
+        .collect();
+    if faces.len() < 2 {
+        return vec![pixels.to_vec()];
+    }
+    let centres: Vec<(f64, f64)> = faces
+        .iter()
+        .map(|f| {
+            let n = f.len() as f64;
+            f.iter().fold((0.0, 0.0), |(x, y), &i| {
+                let p = points[i].expect("region pixels have points");
+                (x + p.x / n, y + p.y / n)
+            })
+        })
+        .collect();
+    let mut parts = vec![Vec::new(); faces.len()];
+    for &i in pixels {
+        let p = points[i].expect("region pixels have points");
+        let k = (0..centres.len())
+            .min_by(|&a, &b| {
+                let d = |c: (f64, f64)| (c.0 - p.x).powi(2) + (c.1 - p.y).powi(2);
+                d(centres[a]).total_cmp(&d(centres[b]))
+            })
+            .expect("two or more faces");
+        parts[k].push(i);
+    }
+    // Every part must be object-sized; otherwise the "faces" were one object's (a tilted cube's
+    // two upper edges, a sphere's cap) and the region stays whole.
+    if parts.iter().any(|p| p.len() < 3 * cfg.min_pixels) {
+        return vec![pixels.to_vec()];
+    }
+    parts
 }
 
 fn region(
