@@ -7,6 +7,9 @@
 //!     --out data/tabletop/train --scenes 400 --seed 1 --variation train
 //! ```
 //!
+//! Cubes stand where the tasks leave them too (in slots and areas), not only where layouts
+//! start them: a classifier that never saw a cube on a slot's dark square fails on it.
+//!
 //! Writes `<out>/crops/<scene>_<k>.png` and `<out>/labels.jsonl` (one line per crop: file,
 //! label, scene seed, proposal area and the share of its pixels the label covers). Labels: the
 //! cube's symbol (`0`…`9`, `+`, `-`, `×`, `=`), `distractor`, or `none` (a proposal on nothing
@@ -64,6 +67,62 @@ fn variation(kind: &str, seed: u64) -> toml::Table {
     toml::from_str(&text).unwrap()
 }
 
+/// A seeded layout of 8 of the 14 cubes where the tasks leave them as well as where they start:
+/// each cube in a free slot (40 %), in the left or right area (20 %), or anywhere in reach,
+/// turned by up to ±30° (at any yaw, a 6 seen from above turned half-way is a 9 and a + turned
+/// 45° is a ×: trained on full turns, this 32-px classifier fell to 88 % accuracy); the arm's
+/// own checks refuse a spot it cannot reach (the scene is then skipped).
+fn layout(seed: u64) -> String {
+    let mut rng = ace_backends::rng::SeededRng::new(seed ^ 0x6461_7461);
+    let mut symbols = [
+        "0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "+", "-", "×", "=",
+    ];
+    rng.shuffle(&mut symbols);
+    let mut slots = vec![-0.09, -0.045, 0.0, 0.045, 0.09];
+    rng.shuffle(&mut slots);
+    let mut spots: Vec<[f64; 2]> = Vec::new();
+    let mut place = Vec::new();
+    for sym in &symbols[..8] {
+        for _ in 0..200 {
+            let u = rng.unit();
+            let xy = if u < 0.4 && !slots.is_empty() {
+                let y = slots[slots.len() - 1];
+                [
+                    0.22 + rng.range(-0.004, 0.004),
+                    y + rng.range(-0.004, 0.004),
+                ]
+            } else if u < 0.6 {
+                let side = if rng.chance(0.5) { -0.14 } else { 0.14 };
+                [0.14 + rng.range(-0.05, 0.05), side + rng.range(-0.03, 0.03)]
+            } else {
+                let r = rng.range(0.13, 0.24);
+                let a = rng.range(-1.2, 1.2);
+                [0.0388 + r * f64::cos(a), r * f64::sin(a)]
+            };
+            let free = spots
+                .iter()
+                .all(|p| ((p[0] - xy[0]).powi(2) + (p[1] - xy[1]).powi(2)).sqrt() >= 0.043);
+            if free {
+                if u < 0.4 && !slots.is_empty() {
+                    slots.pop();
+                }
+                spots.push(xy);
+                place.push(format!(
+                    "{{ cube = \"{sym}\", xy = [{:.4}, {:.4}], yaw_deg = {:.1} }}",
+                    xy[0],
+                    xy[1],
+                    rng.range(-30.0, 30.0)
+                ));
+                break;
+            }
+        }
+    }
+    format!(
+        "[layout]\navoid_zones = false\nplace = [{}]",
+        place.join(", ")
+    )
+}
+
 #[tokio::main(flavor = "current_thread")]
 async fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -83,7 +142,7 @@ async fn main() {
     let mut counts = std::collections::BTreeMap::<String, usize>::new();
     for i in 0..scenes {
         let s = seed * 1_000_003 + i;
-        let mut arm: toml::Table = toml::from_str("[layout]\ncubes = []\ncount = 8").unwrap();
+        let mut arm: toml::Table = toml::from_str(&layout(s)).unwrap();
         arm.insert("variation".into(), toml::Value::Table(variation(&kind, s)));
         arm.insert(
             "scene".into(),
