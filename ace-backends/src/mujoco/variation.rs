@@ -93,7 +93,7 @@ pub fn recolour(cfg: &VariationConfig, cubes: &mut [PlacedCube], rng: &mut Seede
 const DISTRACTOR_SPACING_M: f64 = 0.036;
 
 /// MJCF bodies of the distractors: free spots in the layout's annulus, clear of the zones and
-/// [`DISTRACTOR_SPACING_M`] from everything placed, named `distractor_<k>`.
+/// 36 mm (`DISTRACTOR_SPACING_M`) from everything placed, named `distractor_<k>`.
 pub fn distractors(
     cfg: &VariationConfig,
     layout: &LayoutConfig,
