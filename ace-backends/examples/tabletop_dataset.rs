@@ -32,26 +32,6 @@ fn arg(args: &[String], name: &str, default: &str) -> String {
         .unwrap_or_else(|| default.to_string())
 }
 
-fn symbol(object: &str) -> Option<&'static str> {
-    Some(match object.strip_prefix("cube_")? {
-        "0" => "0",
-        "1" => "1",
-        "2" => "2",
-        "3" => "3",
-        "4" => "4",
-        "5" => "5",
-        "6" => "6",
-        "7" => "7",
-        "8" => "8",
-        "9" => "9",
-        "plus" => "+",
-        "minus" => "-",
-        "times" => "×",
-        "equals" => "=",
-        _ => return None,
-    })
-}
-
 fn variation(kind: &str, seed: u64) -> toml::Table {
     let distractors = seed % 4;
     let text = match kind {
@@ -177,7 +157,7 @@ async fn main() {
             }
             let (id, n) = votes.into_iter().max_by_key(|(_, n)| *n).unwrap();
             let name = seg.labels.get(&id).map(String::as_str).unwrap_or("");
-            let label = match symbol(name) {
+            let label = match ace_backends::names::symbol_of_cube(name) {
                 Some(s) => s.to_string(),
                 None if name.starts_with("distractor_") => "distractor".to_string(),
                 None => "none".to_string(),

@@ -35,6 +35,45 @@ pub fn symbols_in(text: &str) -> Vec<&'static str> {
     out
 }
 
+/// The scene's id of a symbol's cube (`7` → `cube_7`, `+` → `cube_plus`).
+pub fn cube_id(symbol: &str) -> String {
+    let name = match symbol {
+        "+" => "plus",
+        "-" => "minus",
+        "×" => "times",
+        "=" => "equals",
+        s => s,
+    };
+    format!("cube_{name}")
+}
+
+/// The symbol of a cube's id (`cube_7` → `7`, `cube_plus` → `+`); `None` for anything else.
+pub fn symbol_of_cube(id: &str) -> Option<&'static str> {
+    symbol_of(id.strip_prefix("cube_")?)
+}
+
+/// A cube's `value` attribute and the aliases a survey gives it (`+` → `plus`, `7` → `the 7`).
+pub fn cube_value_and_aliases(symbol: &str) -> (String, Vec<String>) {
+    let alias = match symbol {
+        "+" => "plus".to_string(),
+        "-" => "minus".to_string(),
+        "×" => "times".to_string(),
+        "=" => "equals".to_string(),
+        s => format!("the {s}"),
+    };
+    (symbol.to_string(), vec![alias])
+}
+
+/// The memory record a survey gives a zone.
+pub fn zone_record(name: &str) -> ace_core::ObjectRecord {
+    ace_core::ObjectRecord {
+        id: name.to_string(),
+        name: name.replace('_', " "),
+        kind: ace_core::ObjectKind::Zone,
+        ..Default::default()
+    }
+}
+
 /// A zone name in canonical form: lower case, words joined by `_`, aliases resolved
 /// (`"Slot 1"` → `slot_1`, `"the left side"` → `left_area`).
 pub fn canonical_zone(text: &str) -> String {
@@ -69,5 +108,10 @@ mod tests {
         assert_eq!(canonical_zone("slot_3"), "slot_3");
         assert_eq!(canonical_zone("the left area"), "left_area");
         assert_eq!(canonical_zone("left"), "left_area");
+        for s in ["0", "7", "+", "-", "×", "="] {
+            assert_eq!(symbol_of_cube(&cube_id(s)), Some(s));
+        }
+        assert_eq!(cube_id("+"), "cube_plus");
+        assert_eq!(symbol_of_cube("distractor_1"), None);
     }
 }

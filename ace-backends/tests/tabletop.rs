@@ -22,8 +22,15 @@ fn varied() -> toml::Table {
     .unwrap()
 }
 
-/// One rendered frame of a seeded layout with the default cubes.
-async fn frame(seed: u64, arm: toml::Table) -> ace_core::Frame {
+/// A seeded scene with its arm connected (kept alive so its world stays up), its simulator
+/// truth (only tests read it) and one rendered frame.
+struct Rendered {
+    frame: ace_core::Frame,
+    ctx: BuildContext,
+    _arm: Box<dyn ace_core::Arm>,
+}
+
+async fn render(seed: u64, arm: toml::Table) -> Rendered {
     let mut r = Registry::new();
     ace_backends::register_builtin(&mut r);
     let ctx = BuildContext::new(".", seed);
@@ -42,7 +49,17 @@ async fn frame(seed: u64, arm: toml::Table) -> ace_core::Frame {
         )
         .unwrap();
     arm.connect().await.unwrap();
-    camera.capture().await.unwrap()
+    let frame = camera.capture().await.unwrap();
+    Rendered {
+        frame,
+        ctx,
+        _arm: arm,
+    }
+}
+
+/// One rendered frame of a seeded layout.
+async fn frame(seed: u64, arm: toml::Table) -> ace_core::Frame {
+    render(seed, arm).await.frame
 }
 
 #[tokio::test]
@@ -206,25 +223,7 @@ async fn zones_project_where_the_simulator_draws_them_even_from_a_moved_camera()
     let g = ace_backends::tabletop::TabletopGrounder::new(cfg).unwrap();
     for (seed, arm) in [(1, toml::Table::new()), (2, varied())] {
         // The simulator's own zone masks, from its truth (only the test reads it).
-        let mut r = Registry::new();
-        ace_backends::register_builtin(&mut r);
-        let ctx = BuildContext::new(".", seed);
-        let mut a = arm;
-        a.insert(
-            "scene".into(),
-            toml::Value::String(scene().display().to_string()),
-        );
-        let mut arm = r
-            .build_arm(&SlotConfig::new(Slot::Arm, "mujoco", a), &ctx)
-            .unwrap();
-        let mut camera = r
-            .build_camera(
-                &SlotConfig::new(Slot::Camera, "mujoco", toml::Table::new()),
-                &ctx,
-            )
-            .unwrap();
-        arm.connect().await.unwrap();
-        let frame = camera.capture().await.unwrap();
+        let Rendered { frame, ctx, _arm } = render(seed, arm).await;
         let world = ace_backends::sim::sim_world(&ctx, "test").unwrap();
         let truth = world.truth().await.unwrap();
         for (name, text) in [

@@ -57,6 +57,8 @@ from segment_anything import SamPredictor
 from segment_anything.modeling import MaskDecoder, PromptEncoder, Sam, TwoWayTransformer
 from segment_anything.utils.onnx import SamOnnxModel
 
+from make_resize_reference import pattern  # the synthetic frame both references use
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "..", "..", "ace-backends", "tests", "fixtures", "sam-official")
 OPSET = 17
@@ -221,17 +223,6 @@ def mask_ref(mask):
 def save_png(mask, name):
     Image.fromarray((mask * 255).astype(np.uint8)).convert("1").save(os.path.join(OUT, name), optimize=True)
     return name
-
-
-def pattern(width, height):
-    """tools/onnx/make_resize_reference.py's synthetic frame."""
-    y, x = np.mgrid[0:height, 0:width].astype(np.int64)
-    out = np.zeros((height, width, 3), dtype=np.uint8)
-    for c in range(3):
-        v = (x // 7) * 37 + (y // 5) * 101 + c * 59 + (x * y) // 97
-        v = np.where((x + 2 * y) % 23 < 3, 255 - v % 256, v)
-        out[:, :, c] = (v % 256).astype(np.uint8)
-    return out
 
 
 def sam_input(rgb):

@@ -10,7 +10,7 @@ use ace_core::{
 use async_trait::async_trait;
 use serde::Deserialize;
 
-use crate::names::{canonical_zone, symbols_in};
+use crate::names::{canonical_zone, cube_value_and_aliases, symbols_in, zone_record};
 use crate::rng::SeededRng;
 use crate::sim::{SimTruth, SimWorld, TruthZone};
 
@@ -263,13 +263,7 @@ impl Grounder for SimOracleGrounder {
         let mut out = Vec::new();
         for o in &truth.objects {
             let mask = object_mask(frame, &o.id).filter(|m| m.area() >= self.cfg.min_pixels);
-            let (value, aliases) = match o.symbol.as_str() {
-                "+" => ("+", vec!["plus".to_string()]),
-                "-" => ("-", vec!["minus".to_string()]),
-                "×" => ("×", vec!["times".to_string()]),
-                "=" => ("=", vec!["equals".to_string()]),
-                s => (s, vec![format!("the {s}")]),
-            };
+            let (value, aliases) = cube_value_and_aliases(&o.symbol);
             out.push(ObjectRecord {
                 id: o.id.clone(),
                 name: format!("{} cube", o.symbol),
@@ -277,7 +271,7 @@ impl Grounder for SimOracleGrounder {
                 role: None,
                 kind: ace_core::ObjectKind::Object,
                 attributes: [
-                    ("value".to_string(), value.to_string()),
+                    ("value".to_string(), value),
                     ("kind".to_string(), o.kind.clone()),
                 ]
                 .into(),
@@ -290,14 +284,7 @@ impl Grounder for SimOracleGrounder {
                     .map(|z| z.name.replace('_', " ")),
             });
         }
-        for z in &truth.zones {
-            out.push(ObjectRecord {
-                id: z.name.clone(),
-                name: z.name.replace('_', " "),
-                kind: ace_core::memory::ObjectKind::Zone,
-                ..Default::default()
-            });
-        }
+        out.extend(truth.zones.iter().map(|z| zone_record(&z.name)));
         Ok(out)
     }
 }

@@ -16,7 +16,9 @@ use serde::Deserialize;
 use super::classifier::Classifier;
 use super::crops::crop;
 use super::proposals::{Proposal, ProposalConfig, propose};
-use crate::names::{canonical_zone, symbols_in};
+use crate::names::{
+    canonical_zone, cube_id, cube_value_and_aliases, symbol_of_cube, symbols_in, zone_record,
+};
 use crate::onnx::frame_key::FrameKey;
 
 /// One zone: a rectangle on the table in the world frame (what a lab measures once).
@@ -81,28 +83,6 @@ struct State {
 pub struct TabletopGrounder {
     cfg: TabletopConfig,
     state: Mutex<State>,
-}
-
-/// The scene's name for a symbol's cube (`7` → `cube_7`, `+` → `cube_plus`).
-pub fn cube_id(symbol: &str) -> String {
-    let name = match symbol {
-        "+" => "plus",
-        "-" => "minus",
-        "×" => "times",
-        "=" => "equals",
-        s => s,
-    };
-    format!("cube_{name}")
-}
-
-fn symbol_of_id(id: &str) -> Option<&str> {
-    Some(match id.strip_prefix("cube_")? {
-        "plus" => "+",
-        "minus" => "-",
-        "times" => "×",
-        "equals" => "=",
-        s => s,
-    })
 }
 
 impl TabletopGrounder {
@@ -264,7 +244,8 @@ impl Grounder for TabletopGrounder {
                         .into_iter()
                         .collect());
                 }
-                let mut wanted: Vec<String> = match q.object_id.as_deref().and_then(symbol_of_id) {
+                let mut wanted: Vec<String> = match q.object_id.as_deref().and_then(symbol_of_cube)
+                {
                     Some(s) => vec![s.to_string()],
                     None => symbols_in(&q.text).into_iter().map(String::from).collect(),
                 };
@@ -324,13 +305,7 @@ impl Grounder for TabletopGrounder {
         let mut out: Vec<ObjectRecord> = best_for
             .into_iter()
             .map(|(sym, (p, s))| {
-                let (value, aliases) = match sym {
-                    "+" => ("+", vec!["plus".to_string()]),
-                    "-" => ("-", vec!["minus".to_string()]),
-                    "×" => ("×", vec!["times".to_string()]),
-                    "=" => ("=", vec!["equals".to_string()]),
-                    s => (s, vec![format!("the {s}")]),
-                };
+                let (value, aliases) = cube_value_and_aliases(sym);
                 let kind = if sym.chars().all(|c| c.is_ascii_digit()) {
                     "digit"
                 } else {
@@ -343,7 +318,7 @@ impl Grounder for TabletopGrounder {
                     role: None,
                     kind: ace_core::ObjectKind::Object,
                     attributes: [
-                        ("value".to_string(), value.to_string()),
+                        ("value".to_string(), value),
                         ("kind".to_string(), kind.to_string()),
                         ("probability".to_string(), format!("{p:.3}")),
                     ]
@@ -356,14 +331,7 @@ impl Grounder for TabletopGrounder {
                 }
             })
             .collect();
-        for z in &self.cfg.zones {
-            out.push(ObjectRecord {
-                id: z.name.clone(),
-                name: z.name.replace('_', " "),
-                kind: ace_core::memory::ObjectKind::Zone,
-                ..Default::default()
-            });
-        }
+        out.extend(self.cfg.zones.iter().map(|z| zone_record(&z.name)));
         Ok(out)
     }
 }

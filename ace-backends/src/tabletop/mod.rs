@@ -9,7 +9,7 @@ pub mod crops;
 mod grounder;
 pub mod proposals;
 
-pub use grounder::{TabletopConfig, TabletopGrounder, ZoneSpec, cube_id};
+pub use grounder::{TabletopConfig, TabletopGrounder, ZoneSpec};
 
 use ace_core::Registry;
 
