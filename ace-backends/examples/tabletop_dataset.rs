@@ -48,10 +48,10 @@ fn variation(kind: &str, seed: u64) -> toml::Table {
 }
 
 /// A seeded layout of 8 of the 14 cubes where the tasks leave them as well as where they start:
-/// each cube in a free slot (40 %), in the left or right area (20 %), or anywhere in reach,
-/// turned by up to ±30° (at any yaw, a 6 seen from above turned half-way is a 9 and a + turned
-/// 45° is a ×: trained on full turns, this 32-px classifier fell to 88 % accuracy); the arm's
-/// own checks refuse a spot it cannot reach (the scene is then skipped).
+/// each cube in a free slot (40 %), in the left or right area (20 %), or anywhere in reach;
+/// half of them turned by up to ±30° (how layouts start them), half by any angle (carrying
+/// turns a cube by up to 160°, measured over the bench's episodes). The arm's own checks refuse
+/// a spot it cannot reach (the scene is then skipped).
 fn layout(seed: u64) -> String {
     let mut rng = ace_backends::rng::SeededRng::new(seed ^ 0x6461_7461);
     let mut symbols = [
@@ -91,7 +91,11 @@ fn layout(seed: u64) -> String {
                     "{{ cube = \"{sym}\", xy = [{:.4}, {:.4}], yaw_deg = {:.1} }}",
                     xy[0],
                     xy[1],
-                    rng.range(-30.0, 30.0)
+                    if rng.chance(0.5) {
+                        rng.range(-30.0, 30.0)
+                    } else {
+                        rng.range(-180.0, 180.0)
+                    }
                 ));
                 break;
             }

@@ -33,6 +33,7 @@ pub mod sim_oracle;
 pub mod so101;
 #[cfg(feature = "tabletop")]
 pub mod tabletop;
+pub mod top_face;
 
 /// Registers every backend enabled in this build.
 pub fn register_builtin(registry: &mut Registry) {

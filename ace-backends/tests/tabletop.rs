@@ -418,3 +418,50 @@ async fn cubes_standing_close_together_are_separate_proposals() {
         }
     }
 }
+
+/// Carries turn cubes by up to ~160°. The crop is taken along the cube's own edges, so a `+`
+/// turned 45° stays a `+` and not a `×`, and digits on their side are still read; a 6 and a 9
+/// a half turn apart are the same picture, so the classifier must not be sure of either.
+#[tokio::test]
+async fn turned_cubes_keep_their_names_and_a_turned_six_is_not_claimed_with_certainty() {
+    use ace_core::{GroundQuery, Grounder, TargetKind};
+    let g = tabletop();
+    g.connect().await.unwrap();
+    let layout = |plus: f64, seven: f64, six: f64| -> toml::Table {
+        toml::from_str(&format!(
+            "[layout]\navoid_zones = false\nplace = [{{cube = \"+\", xy = [0.20, -0.08], yaw_deg = {plus}}}, {{cube = \"×\", xy = [0.20, 0.0], yaw_deg = 0.0}}, {{cube = \"7\", xy = [0.20, 0.08], yaw_deg = {seven}}}, {{cube = \"6\", xy = [0.14, 0.12], yaw_deg = {six}}}]"
+        ))
+        .unwrap()
+    };
+    for (plus, seven, six) in [
+        (45.0, 90.0, 0.0),
+        (-40.0, 170.0, 180.0),
+        (135.0, -95.0, 90.0),
+    ] {
+        let frame = frame(7, layout(plus, seven, six)).await;
+        for (sym, id) in [("+", "cube_plus"), ("×", "cube_times"), ("7", "cube_7")] {
+            let q = GroundQuery::new(format!("the {sym} cube"), TargetKind::Object);
+            let c = g.segment(&frame, &q).await.unwrap();
+            assert!(
+                c.first()
+                    .is_some_and(|c| c.object_id.as_deref() == Some(id) && c.score > 0.9),
+                "+ at {plus}°, 7 at {seven}°: `{sym}` gave {:?}",
+                c.iter()
+                    .map(|c| (&c.object_id, c.score))
+                    .collect::<Vec<_>>()
+            );
+        }
+        let q = GroundQuery::new("the 6 cube", TargetKind::Object);
+        let six_score = g
+            .segment(&frame, &q)
+            .await
+            .unwrap()
+            .first()
+            .map_or(0.0, |c| c.score);
+        if six == 0.0 {
+            assert!(six_score > 0.5, "an upright 6: {six_score}");
+        } else {
+            assert!(six_score < 0.95, "a 6 turned {six}° claimed at {six_score}");
+        }
+    }
+}

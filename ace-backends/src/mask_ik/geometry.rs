@@ -78,30 +78,6 @@ fn ray_at_height(frame: &Frame, px: PixelPoint, z: f64) -> Result<Point3<f64>> {
     Ok(origin + dir * t)
 }
 
-/// Yaw of a square top face from its points: the rotation whose bounding box is smallest.
-fn face_yaw(points: &[Point3<f64>]) -> f64 {
-    let (mut best, mut best_area) = (0.0, f64::INFINITY);
-    for k in 0..30 {
-        let a = (k as f64) * (std::f64::consts::FRAC_PI_2 / 30.0) - std::f64::consts::FRAC_PI_4;
-        let (c, s) = (a.cos(), a.sin());
-        let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for p in points {
-            let u = c * p.x + s * p.y;
-            let v = -s * p.x + c * p.y;
-            u0 = u0.min(u);
-            u1 = u1.max(u);
-            v0 = v0.min(v);
-            v1 = v1.max(v);
-        }
-        let area = (u1 - u0) * (v1 - v0);
-        if area < best_area {
-            best_area = area;
-            best = a;
-        }
-    }
-    best
-}
-
 /// Centroid of the whole place footprint. Where the footprint overlaps the pick region (a small
 /// correction of an object already near its target) the mask shows only part of it, whose
 /// centroid is biased away from the object; the footprint is the pick region moved, so the
@@ -177,7 +153,7 @@ pub fn targets(frame: &Frame, mask: &ace_core::GoalMask, table_z: f64) -> Result
         .iter()
         .fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
     let pick = Point3::new(cx, cy, table_z + height / 2.0);
-    let yaw = face_yaw(&top);
+    let yaw = crate::top_face::face_yaw(&top);
 
     // The footprint is the pick region moved in the image, so the object's standing point (its
     // centre dropped to the table, in the image) moves with it: the base goes where the
@@ -248,22 +224,5 @@ mod tests {
             footprint_centroid(&far).unwrap(),
             far.centroid(MaskRole::Place).unwrap()
         );
-    }
-
-    #[test]
-    fn yaw_of_a_rotated_square() {
-        let a: f64 = 0.3;
-        let mut pts = Vec::new();
-        for i in 0..20 {
-            for j in 0..20 {
-                let (u, v) = (i as f64 / 19.0 - 0.5, j as f64 / 19.0 - 0.5);
-                pts.push(Point3::new(
-                    u * a.cos() - v * a.sin(),
-                    u * a.sin() + v * a.cos(),
-                    0.0,
-                ));
-            }
-        }
-        assert!((face_yaw(&pts) - a).abs() < 0.06, "{}", face_yaw(&pts));
     }
 }

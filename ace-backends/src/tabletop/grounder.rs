@@ -43,6 +43,12 @@ pub struct TabletopConfig {
     /// offered.
     #[serde(default = "default_min_probability")]
     pub min_probability: f32,
+    /// The same bar for finding a known object again (a query with an `object_id`: the engine
+    /// verifying or re-checking a placement). Lower, because a carry can turn a cube a quarter
+    /// turn and a 6 on its side is as much a 9 (its probability is then about ½, and saying so
+    /// is right); the score stays the calibrated probability.
+    #[serde(default = "default_reidentify_probability")]
+    pub reidentify_probability: f32,
     /// What counts as an object on the table.
     #[serde(default)]
     pub proposals: ProposalConfig,
@@ -59,6 +65,10 @@ pub struct TabletopConfig {
 
 fn default_min_probability() -> f32 {
     0.5
+}
+
+fn default_reidentify_probability() -> f32 {
+    0.3
 }
 
 fn one() -> usize {
@@ -91,11 +101,15 @@ impl TabletopGrounder {
     /// # Errors
     /// `ConfigInvalid` naming the key when a value is out of range.
     pub fn new(cfg: TabletopConfig) -> Result<Self> {
-        if !(cfg.min_probability > 0.0 && cfg.min_probability < 1.0) {
-            return Err(Error::config(format!(
-                "[grounder] kind = \"tabletop\": `min_probability` must be in (0, 1) (found {})",
-                cfg.min_probability
-            )));
+        for (key, v) in [
+            ("min_probability", cfg.min_probability),
+            ("reidentify_probability", cfg.reidentify_probability),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return Err(Error::config(format!(
+                    "[grounder] kind = \"tabletop\": `{key}` must be in (0, 1) (found {v})"
+                )));
+            }
         }
         for z in &cfg.zones {
             if !z.half.iter().all(|h| h.is_finite() && *h > 0.0) {
@@ -257,6 +271,11 @@ impl Grounder for TabletopGrounder {
                     ))
                     .with_operation("Grounder::segment"));
                 }
+                let bar = if q.object_id.is_some() {
+                    self.cfg.reidentify_probability
+                } else {
+                    self.cfg.min_probability
+                };
                 let mut out = Vec::new();
                 for sym in &wanted {
                     let Some(k) = classes.iter().position(|c| c == sym) else {
@@ -267,7 +286,7 @@ impl Grounder for TabletopGrounder {
                     };
                     for s in seen.iter() {
                         let p = s.probabilities[k];
-                        if p >= self.cfg.min_probability {
+                        if p >= bar {
                             out.push(
                                 Candidate::new(s.proposal.mask.clone(), p, format!("{sym} cube"))
                                     .with_object_id(cube_id(sym))

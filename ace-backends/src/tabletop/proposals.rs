@@ -55,6 +55,19 @@ pub struct Proposal {
     pub top: f64,
     /// Its horizontal extent (the larger side of its world bounding box), metres.
     pub extent: f64,
+    /// Its top face, where the classifier looks.
+    pub face: TopFace,
+}
+
+/// The top face of a proposal, in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TopFace {
+    /// Centre of the face, metres (its height is the proposal's highest point).
+    pub centre: Point3<f64>,
+    /// Its yaw, radians in [−π/4, π/4) (a square's yaw up to quarter turns).
+    pub yaw: f64,
+    /// The larger side of the face along its own axes, metres.
+    pub side: f64,
 }
 
 impl Proposal {
@@ -240,10 +253,25 @@ fn region(
         bits[i] = true;
     }
     let mask = BinaryMask::from_bools(w as u32, h as u32, &bits).ok()?;
+    let top_z = top + cfg.table_z;
+    let face_points: Vec<Point3<f64>> = pixels
+        .iter()
+        .map(|&i| points[i].expect("region pixels have points"))
+        .filter(|p| p.z >= top_z - TOP_BAND_M)
+        .collect();
+    let yaw = crate::top_face::face_yaw(&face_points);
+    let (u0, u1, v0, v1) = crate::top_face::extent_along(&face_points, yaw);
+    let (c, s) = (yaw.cos(), yaw.sin());
+    let (u, v) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0);
     Some(Proposal {
         mask,
         centre: Point3::from(sum / pixels.len() as f64),
         top,
         extent: (x1 - x0).max(y1 - y0),
+        face: TopFace {
+            centre: Point3::new(c * u - s * v, s * u + c * v, top_z),
+            yaw,
+            side: (u1 - u0).max(v1 - v0),
+        },
     })
 }
