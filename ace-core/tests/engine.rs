@@ -638,3 +638,98 @@ async fn a_grounder_that_cannot_load_fails_the_run_before_anything_moves() {
     assert!(e.to_string().contains("models/decoder.onnx"), "{e}");
     assert!(record.lock().unwrap().sent.is_empty(), "nothing moved");
 }
+
+/// A camera's grounder that cannot name `cube_3` once it stands in slot 1 (a carry turned it
+/// so that its symbol reads otherwise): queries by name or id miss it, and a click on it names
+/// it `misread_as` with probability `score`.
+struct MisreadsPlacedCube {
+    inner: ace_testkit::FakeGrounder,
+    world: FakeWorld,
+    misread_as: &'static str,
+    score: f32,
+}
+
+#[async_trait::async_trait]
+impl ace_core::Grounder for MisreadsPlacedCube {
+    fn info(&self) -> ace_core::BackendInfo {
+        self.inner.info()
+    }
+    async fn segment(
+        &self,
+        frame: &ace_core::Frame,
+        q: &ace_core::GroundQuery,
+    ) -> ace_core::Result<Vec<ace_core::Candidate>> {
+        let cands = self.inner.segment(frame, q).await?;
+        if !self.world.in_zone("cube_3", "slot 1") {
+            return Ok(cands);
+        }
+        Ok(cands
+            .into_iter()
+            .filter_map(|mut c| {
+                if c.object_id.as_deref() != Some("cube_3") {
+                    return Some(c);
+                }
+                if q.points.is_empty() {
+                    return None;
+                }
+                c.object_id = Some(self.misread_as.into());
+                c.score = self.score;
+                Some(c)
+            })
+            .collect())
+    }
+    async fn survey(
+        &self,
+        frame: &ace_core::Frame,
+    ) -> ace_core::Result<Vec<ace_core::ObjectRecord>> {
+        self.inner.survey(frame).await
+    }
+}
+
+async fn run_with_misread(
+    misread_as: &'static str,
+    score: f32,
+) -> (ace_core::RunSummary, Vec<String>) {
+    let world = FakeWorld::number_cubes();
+    assert!(world.object("cube_9").is_none());
+    let mut stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![
+            step("s1", "cube_3", "slot 1"),
+            step("s2", "cube_plus", "slot 2"),
+        ])),
+        ScriptedApprover::new(None, []),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    stack.grounder = Box::new(MisreadsPlacedCube {
+        inner: ace_testkit::FakeGrounder::new(world.clone()),
+        world: world.clone(),
+        misread_as,
+        score,
+    });
+    let mut engine = Engine::new(stack);
+    let mut events = engine.subscribe();
+    let s = engine.run(TaskId::new("misread"), "x").await.unwrap();
+    let mut reopened = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        if let EventKind::Rechecked { reopened: r, .. } = e.kind {
+            reopened.extend(r.into_iter().map(|(id, _)| id));
+        }
+    }
+    (s, reopened)
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_placed_object_that_reads_as_no_known_object_is_found_where_it_was_left() {
+    let (s, reopened) = run_with_misread("cube_9", 0.8).await;
+    assert!(s.success(), "{:?}", s.status);
+    assert!(reopened.is_empty(), "{reopened:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_placed_object_confidently_named_as_another_known_one_is_not_taken_for_it() {
+    let (s, reopened) = run_with_misread("cube_plus", 0.9).await;
+    assert!(!s.success(), "{:?}", s.status);
+    assert!(reopened.contains(&"s1".to_string()), "{reopened:?}");
+}

@@ -83,9 +83,13 @@ impl Run {
         let cands = self.segment(frame, q).await?;
         let found = match &placed.object_id {
             // Identity matters: another object that fits the text is not the one placed.
-            Some(id) => cands
+            Some(id) => match cands
                 .into_iter()
-                .find(|c| c.object_id.as_ref() == Some(id) && !c.mask.is_empty()),
+                .find(|c| c.object_id.as_ref() == Some(id) && !c.mask.is_empty())
+            {
+                Some(c) => Some(c),
+                None => self.left_in_place(goal, placed, frame).await?,
+            },
             None => choose(cands, None, None),
         };
         let Some(found) = found else {
@@ -117,6 +121,44 @@ impl Run {
             )));
         }
         Ok(Ok(()))
+    }
+
+    /// The placed object found by where the step left it, when the grounder cannot name it now:
+    /// a carry may turn a cube so that its symbol reads otherwise (a 6 upside down is a 9 to
+    /// any camera). What stands on the placed region now is taken for it, unless the grounder
+    /// names it, with a probability of at least ½, as another object this task knows: an object
+    /// that stood still keeps its identity, and the task's own placements are journaled, so
+    /// nothing else was put there by the arm.
+    async fn left_in_place(
+        &self,
+        goal: &SubGoal,
+        placed: &Placement,
+        frame: &Frame,
+    ) -> Result<Option<crate::traits::Candidate>> {
+        let Some(at) = placed.region.centroid() else {
+            return Ok(None);
+        };
+        let q = query(&goal.pick, TargetKind::Object).with_points(vec![at]);
+        let Some(hit) = self.segment(frame, q).await?.into_iter().next() else {
+            return Ok(None);
+        };
+        if hit.mask.is_empty() || hit.mask.iou(&placed.region)? < self.parts.config.place_iou {
+            return Ok(None);
+        }
+        if let Some(other) = &hit.object_id
+            && Some(other) != placed.object_id.as_ref()
+            && self.mem.objects.contains_key(other)
+            && hit.score >= 0.5
+        {
+            return Ok(None);
+        }
+        tracing::info!(
+            step = %goal.id,
+            named = ?hit.object_id,
+            score = hit.score,
+            "re-check: the placed object is where it was left, though not recognised by name"
+        );
+        Ok(Some(hit))
     }
 
     /// Whether the object stands in the zone `name` as grounded on `frame` (its
