@@ -75,6 +75,19 @@ pub trait SimWorld: Send + Sync {
     /// The current ground truth.
     async fn truth(&self) -> Result<SimTruth>;
 
+    /// The simulator's segmentation of what `frame` shows, rendered now from the frame's camera
+    /// at its size: for oracles and metrics when the loop's camera renders none (a pixel stack
+    /// turns it off so that nothing in the loop can read it).
+    ///
+    /// # Errors
+    /// `Unsupported` for a world that cannot render one.
+    async fn labels(&self, frame: &Frame) -> Result<ace_core::SegmentationMap> {
+        let _ = frame;
+        Err(ace_core::Error::unsupported(
+            "this simulated world renders no segmentation",
+        ))
+    }
+
     /// Projects world points into a frame's image (through its intrinsics and extrinsics).
     fn project(&self, frame: &Frame, p: [f64; 3]) -> Option<ace_core::PixelPoint> {
         let t = frame.extrinsics?;
@@ -83,9 +96,23 @@ pub trait SimWorld: Send + Sync {
     }
 }
 
-/// How a simulated world is shared between the backends of one stack.
+/// How a simulated world is shared between the backends of one stack. It remembers who asked
+/// for it, so a test can show that a stack's loop never reads the simulator's ground truth.
 #[derive(Clone)]
-pub struct SharedSim(pub Arc<dyn SimWorld>);
+pub struct SharedSim {
+    world: Arc<dyn SimWorld>,
+    readers: Arc<std::sync::Mutex<Vec<String>>>,
+}
+
+impl SharedSim {
+    /// Shares `world`.
+    pub fn new(world: Arc<dyn SimWorld>) -> Self {
+        SharedSim {
+            world,
+            readers: Arc::default(),
+        }
+    }
+}
 
 impl std::fmt::Debug for SharedSim {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -99,10 +126,24 @@ pub const SIM_WORLD_KEY: SharedKey<SharedSim> = SharedKey::new("sim-world");
 /// The simulated world of this stack, for backends that need ground truth.
 pub fn sim_world(ctx: &BuildContext, who: &str) -> Result<Arc<dyn SimWorld>> {
     ctx.get_shared(&SIM_WORLD_KEY)
-        .map(|s| s.0.clone())
+        .map(|s| {
+            s.readers
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(who.to_string());
+            s.world.clone()
+        })
         .ok_or_else(|| {
             Error::config(format!(
                 "{who} reads simulator ground truth: it needs a simulated arm (e.g. [arm] kind = \"mujoco\")"
             ))
         })
+}
+
+/// Everyone who asked this stack's simulated world for ground truth so far ([`sim_world`]'s
+/// `who`), in order; empty without a simulated world.
+pub fn ground_truth_readers(ctx: &BuildContext) -> Vec<String> {
+    ctx.get_shared(&SIM_WORLD_KEY)
+        .map(|s| s.readers.lock().unwrap_or_else(|p| p.into_inner()).clone())
+        .unwrap_or_default()
 }

@@ -46,7 +46,7 @@ pub fn register(registry: &mut Registry) {
         let shared = handle.clone();
         ctx.shared(&WORLD_KEY, || Ok(shared))?;
         let sim = handle.clone();
-        ctx.shared(&SIM_WORLD_KEY, || Ok(SharedSim(Arc::new(sim))))?;
+        ctx.shared(&SIM_WORLD_KEY, || Ok(SharedSim::new(Arc::new(sim))))?;
         Ok(Box::new(MujocoArm::new(handle)))
     });
     // The camera and the simulator oracles read the world the arm creates.

@@ -196,6 +196,20 @@ impl SimWorld for WorldHandle {
     async fn truth(&self) -> Result<SimTruth> {
         self.ask(Cmd::Truth).await?
     }
+
+    async fn labels(&self, frame: &Frame) -> Result<ace_core::SegmentationMap> {
+        let (width, height) = frame.size();
+        self.capture(CaptureRequest {
+            camera: frame.camera.clone(),
+            width,
+            height,
+            depth: false,
+            segmentation: true,
+        })
+        .await?
+        .segmentation
+        .ok_or_else(|| Error::unexpected("a segmentation capture returned no segmentation"))
+    }
 }
 
 struct World {

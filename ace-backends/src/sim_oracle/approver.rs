@@ -79,7 +79,16 @@ impl Approver for OracleApprover {
 
     async fn review(&self, p: &Proposal) -> Result<Verdict> {
         let truth = self.world.truth().await?;
-        let frame = &p.frame;
+        // A pixel stack's camera renders no labels; the simulated human sees the truth anyway.
+        let labelled;
+        let frame = if p.frame.segmentation.is_some() {
+            &p.frame
+        } else {
+            let mut f = (*p.frame).clone();
+            f.segmentation = Some(self.world.labels(&p.frame).await?);
+            labelled = f;
+            &labelled
+        };
         let mut q = GroundQuery::new(p.step.pick.text.clone(), TargetKind::Object);
         q.object_id = p.step.pick.object_id.clone();
         let intended = matching_objects(&truth, &q);
