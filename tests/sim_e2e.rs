@@ -1,13 +1,15 @@
 //! The embedded default stack end to end in MuJoCo: the paper's two tasks on several seeds,
 //! and recovery from injected faults, noisy grounding and human feedback.
 
+mod common;
+
 use ace_backends::sim::{SimTruth, sim_world};
-use ace_backends::sim_oracle::names::canonical_zone;
 use ace_core::{
     BuildContext, Decision, Engine, Event, EventKind, Registry, RunSummary, Slot, StackConfig,
     TaskId, Verdict,
 };
 use ace_testkit::ScriptedApprover;
+use common::{equation, symbol_in};
 
 fn config(name: &str) -> StackConfig {
     let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -66,33 +68,6 @@ async fn run(
         summary,
         events,
         truth: world.truth().await.unwrap(),
-    }
-}
-
-fn symbol_in(truth: &SimTruth, zone: &str) -> Vec<String> {
-    let z = truth
-        .zones
-        .iter()
-        .find(|z| canonical_zone(&z.name) == canonical_zone(zone))
-        .unwrap();
-    truth
-        .objects
-        .iter()
-        .filter(|o| !o.held && z.contains(o.position))
-        .map(|o| o.symbol.clone())
-        .collect()
-}
-
-fn equation(truth: &SimTruth) -> Option<i64> {
-    let s: Vec<Vec<String>> = (1..=3)
-        .map(|k| symbol_in(truth, &format!("slot {k}")))
-        .collect();
-    let (a, op, b) = (s[0].first()?, s[1].first()?, s[2].first()?);
-    let (a, b): (i64, i64) = (a.parse().ok()?, b.parse().ok()?);
-    match op.as_str() {
-        "+" => Some(a + b),
-        "-" => Some(a - b),
-        _ => None,
     }
 }
 
