@@ -5,6 +5,7 @@
 //! metrics; `--approval auto | oracle` is the paper's human-verification ablation.
 
 pub mod bank;
+pub mod probe;
 mod report;
 pub mod score;
 pub mod tasks;
@@ -49,6 +50,10 @@ pub(crate) struct BenchArgs {
     /// Trials run in parallel, each in its own process.
     #[arg(long, default_value_t = 1)]
     pub(crate) jobs: usize,
+    /// Score the tracker frame by frame against the simulator's labels (IoU, frames lost
+    /// while the object showed, identity switches); each tracked frame costs one more render.
+    #[arg(long)]
+    pub(crate) score_tracker: bool,
     /// Run only this trial and print its record as one JSON line (what `--jobs` children do).
     #[arg(long, hide = true)]
     pub(crate) only: Option<usize>,
@@ -91,7 +96,16 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
     let interrupted = || caught.exit_code().map(ExitCode::from);
     if let Some(i) = args.only {
         let ep = bank::draw(&bank, args.task, args.seed, i);
-        let rec = trial::run_trial(&cfg, &registry, args.task, i, &ep, &engine).await;
+        let rec = trial::run_trial(
+            &cfg,
+            &registry,
+            args.task,
+            i,
+            &ep,
+            &engine,
+            args.score_tracker,
+        )
+        .await;
         if let Some(code) = interrupted() {
             return Ok(code);
         }
@@ -111,7 +125,16 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
         let mut out = Vec::new();
         for i in 0..args.trials {
             let ep = bank::draw(&bank, args.task, args.seed, i);
-            let rec = trial::run_trial(&cfg, &registry, args.task, i, &ep, &engine).await;
+            let rec = trial::run_trial(
+                &cfg,
+                &registry,
+                args.task,
+                i,
+                &ep,
+                &engine,
+                args.score_tracker,
+            )
+            .await;
             if let Some(code) = interrupted() {
                 bar.finish_and_clear();
                 return Ok(code);
@@ -211,6 +234,9 @@ fn parallel(
                         .arg(i.to_string());
                     if let Some(a) = &args.approval {
                         cmd.arg("--approval").arg(a);
+                    }
+                    if args.score_tracker {
+                        cmd.arg("--score-tracker");
                     }
                     let out = cmd
                         .stdout(Stdio::piped())

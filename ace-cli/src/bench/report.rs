@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use super::bank::Task;
+use super::probe::TrackingScore;
 use super::score::wilson;
 use super::trial::{Cause, TrialRecord};
 
@@ -33,6 +34,8 @@ pub struct Aggregate {
     pub failures: BTreeMap<String, usize>,
     /// The engine's verdict against the ground truth.
     pub verifier: Verifier,
+    /// The tracker against the truth, over every trial (`--score-tracker`).
+    pub tracking: Option<TrackingScore>,
 }
 
 /// The engine's own verdict ("succeeded") against the ground truth, over the trials.
@@ -129,6 +132,14 @@ pub fn aggregate(task: Task, r: &[TrialRecord]) -> Aggregate {
         wall_s_per_episode: r.iter().map(|t| t.wall_s).sum::<f64>() / nf,
         failures,
         verifier: Verifier::of(r),
+        tracking: r
+            .iter()
+            .filter_map(|t| t.tracking.as_ref())
+            .fold(None, |acc, t| {
+                let mut a: TrackingScore = acc.unwrap_or_default();
+                a.add(t);
+                Some(a)
+            }),
     }
 }
 
@@ -178,6 +189,17 @@ pub fn markdown(
         "verifier against the ground truth: {} true successes, {} false successes, {} missed, {} true failures (precision {:.1} %, recall {:.1} %)\n",
         v.true_successes, v.false_successes, v.missed_successes, v.true_failures, v.precision * 100.0, v.recall * 100.0
     ));
+    if let Some(t) = &a.tracking {
+        s.push_str(&format!(
+            "tracker against the ground truth: {} tracks, {} frames, object shown on {}: mean IoU {:.3} (lost = 0), lost while shown {:.1} %, identity switches {}\n",
+            t.tracks,
+            t.frames,
+            t.shown,
+            t.mean_iou(),
+            100.0 * t.lost_while_shown as f64 / t.shown.max(1) as f64,
+            t.switches
+        ));
+    }
     if !a.failures.is_empty() {
         let f: Vec<String> = a.failures.iter().map(|(k, v)| format!("{k} {v}")).collect();
         s.push_str(&format!("failures by cause: {}\n", f.join(", ")));

@@ -97,6 +97,9 @@ pub struct TrialRecord {
     pub cause: Option<Cause>,
     /// A setup or run error, when there was one.
     pub error: Option<String>,
+    /// The tracker's frames against the truth (`--score-tracker`).
+    #[serde(default)]
+    pub tracking: Option<super::probe::TrackingScore>,
 }
 
 fn positions(truth: &SimTruth) -> BTreeMap<String, [f64; 2]> {
@@ -178,6 +181,7 @@ pub async fn run_trial(
     index: usize,
     ep: &Episode,
     handle: &HandleSlot,
+    score_tracker: bool,
 ) -> anyhow::Result<TrialRecord> {
     let mut cfg = cfg.clone();
     let mut arm = cfg.slot(Slot::Arm).keys.clone();
@@ -200,8 +204,18 @@ pub async fn run_trial(
     cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
     registry.validate(&cfg)?;
     let ctx = BuildContext::new(cfg.base_dir.clone(), ep.seed);
-    let stack = registry.build(&cfg, &ctx)?;
+    let mut stack = registry.build(&cfg, &ctx)?;
     let world = sim_world(&ctx, "ace bench")?;
+    let tracking =
+        score_tracker.then(|| std::sync::Arc::new(std::sync::Mutex::new(Default::default())));
+    if let Some(score) = &tracking {
+        let inner = stack.tracker;
+        stack.tracker = Box::new(super::probe::TrackerProbe::new(
+            inner,
+            world.clone(),
+            score.clone(),
+        ));
+    }
     // A second view of the same fixed camera, for the geometry of the grounding check.
     let mut camera = registry.build_camera(cfg.slot(Slot::Camera), &ctx)?;
     let frame = camera.capture().await?;
@@ -381,6 +395,7 @@ pub async fn run_trial(
         wall_s: s.map_or(0.0, |s| s.wall.as_secs_f64()),
         cause,
         error,
+        tracking: tracking.map(|t| t.lock().unwrap_or_else(|p| p.into_inner()).clone()),
     })
 }
 
