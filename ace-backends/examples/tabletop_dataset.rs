@@ -22,6 +22,7 @@
 use std::io::Write;
 use std::path::PathBuf;
 
+use ace_backends::mujoco::perception_scenes::{self, Looks};
 use ace_backends::tabletop::{crops, proposals};
 use ace_core::{BuildContext, Registry, Slot, SlotConfig};
 
@@ -32,88 +33,15 @@ fn arg(args: &[String], name: &str, default: &str) -> String {
         .unwrap_or_else(|| default.to_string())
 }
 
-fn variation(kind: &str, seed: u64) -> toml::Table {
-    let distractors = seed % 4;
-    let text = match kind {
-        "none" => return toml::Table::new(),
-        "train" => format!(
-            "cube_colours = true\ntable_rgb = 0.15\nlight = 0.3\ncamera_m = 0.02\ncamera_deg = 3.0\ndistractors = {distractors}"
-        ),
-        "heldout" => format!(
-            "cube_colours = true\ntable_rgb = 0.3\nlight = 0.5\ncamera_m = 0.03\ncamera_deg = 5.0\ndistractors = {distractors}"
-        ),
-        other => panic!("--variation must be none, train or heldout (found {other})"),
-    };
-    toml::from_str(&text).unwrap()
-}
-
-/// A seeded layout of 8 of the 14 cubes where the tasks leave them as well as where they start:
-/// each cube in a free slot (40 %), in the left or right area (20 %), or anywhere in reach;
-/// half of them turned by up to ±30° (how layouts start them), half by any angle (carrying
-/// turns a cube by up to 160°, measured over the bench's episodes). The arm's own checks refuse
-/// a spot it cannot reach (the scene is then skipped).
-fn layout(seed: u64) -> String {
-    let mut rng = ace_backends::rng::SeededRng::new(seed ^ 0x6461_7461);
-    let mut symbols = [
-        "0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "+", "-", "×", "=",
-    ];
-    rng.shuffle(&mut symbols);
-    let mut slots = vec![-0.09, -0.045, 0.0, 0.045, 0.09];
-    rng.shuffle(&mut slots);
-    let mut spots: Vec<[f64; 2]> = Vec::new();
-    let mut place = Vec::new();
-    for sym in &symbols[..8] {
-        for _ in 0..200 {
-            let u = rng.unit();
-            let xy = if u < 0.4 && !slots.is_empty() {
-                let y = slots[slots.len() - 1];
-                [
-                    0.22 + rng.range(-0.004, 0.004),
-                    y + rng.range(-0.004, 0.004),
-                ]
-            } else if u < 0.6 {
-                let side = if rng.chance(0.5) { -0.14 } else { 0.14 };
-                [0.14 + rng.range(-0.05, 0.05), side + rng.range(-0.03, 0.03)]
-            } else {
-                let r = rng.range(0.13, 0.24);
-                let a = rng.range(-1.2, 1.2);
-                [0.0388 + r * f64::cos(a), r * f64::sin(a)]
-            };
-            let free = spots
-                .iter()
-                .all(|p| ((p[0] - xy[0]).powi(2) + (p[1] - xy[1]).powi(2)).sqrt() >= 0.043);
-            if free {
-                if u < 0.4 && !slots.is_empty() {
-                    slots.pop();
-                }
-                spots.push(xy);
-                place.push(format!(
-                    "{{ cube = \"{sym}\", xy = [{:.4}, {:.4}], yaw_deg = {:.1} }}",
-                    xy[0],
-                    xy[1],
-                    if rng.chance(0.5) {
-                        rng.range(-30.0, 30.0)
-                    } else {
-                        rng.range(-180.0, 180.0)
-                    }
-                ));
-                break;
-            }
-        }
-    }
-    format!(
-        "[layout]\navoid_zones = false\nplace = [{}]",
-        place.join(", ")
-    )
-}
-
 #[tokio::main(flavor = "current_thread")]
 async fn main() {
     let args: Vec<String> = std::env::args().collect();
     let out = PathBuf::from(arg(&args, "--out", "data/tabletop/train"));
     let scenes: u64 = arg(&args, "--scenes", "100").parse().expect("--scenes N");
     let seed: u64 = arg(&args, "--seed", "1").parse().expect("--seed N");
-    let kind = arg(&args, "--variation", "train");
+    let looks: Looks = arg(&args, "--variation", "train")
+        .parse()
+        .expect("--variation none | train | heldout");
     std::fs::create_dir_all(out.join("crops")).unwrap();
     let mut labels = std::fs::File::create(out.join("labels.jsonl")).unwrap();
     let scene = PathBuf::from(concat!(
@@ -126,8 +54,7 @@ async fn main() {
     let mut counts = std::collections::BTreeMap::<String, usize>::new();
     for i in 0..scenes {
         let s = seed * 1_000_003 + i;
-        let mut arm: toml::Table = toml::from_str(&layout(s)).unwrap();
-        arm.insert("variation".into(), toml::Value::Table(variation(&kind, s)));
+        let mut arm = perception_scenes::arm_keys(s, looks);
         arm.insert(
             "scene".into(),
             toml::Value::String(scene.display().to_string()),

@@ -10,6 +10,7 @@ mod arm;
 mod camera;
 pub mod config;
 mod font;
+pub mod perception_scenes;
 mod render;
 pub mod scene;
 pub mod variation;
