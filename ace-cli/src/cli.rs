@@ -28,6 +28,10 @@ enum Command {
     Arm(crate::arm::ArmCommand),
     /// Run the paper's evaluation protocol in simulation.
     Bench(crate::bench::BenchArgs),
+    /// Score the configured grounder against the simulator's segmentation on seeded random
+    /// scenes (mask IoU, identity accuracy, calibration).
+    #[cfg(feature = "sim")]
+    Eval(crate::eval::EvalArgs),
     /// LeRobot Diffusion Policy checkpoints: info, bench.
     #[cfg(feature = "candle")]
     #[command(subcommand)]
@@ -75,6 +79,8 @@ impl Command {
         match self {
             Command::Run(args) => Some(&args.config),
             Command::Bench(args) => Some(&args.config),
+            #[cfg(feature = "sim")]
+            Command::Eval(args) => Some(&args.config),
             Command::Check { config } | Command::Render { config, .. } => Some(config),
             Command::Kinds | Command::Plugins(_) => None,
             #[cfg(feature = "so101")]
@@ -161,6 +167,8 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
         }
         Command::Run(args) => crate::run::run(args, registry).await,
         Command::Bench(args) => crate::bench::bench(args, registry).await,
+        #[cfg(feature = "sim")]
+        Command::Eval(args) => crate::eval::eval(args, registry).await,
         #[cfg(feature = "so101")]
         Command::Arm(cmd) => crate::arm::arm(cmd, registry).await,
         #[cfg(feature = "candle")]

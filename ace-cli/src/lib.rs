@@ -15,6 +15,8 @@
 mod arm;
 pub mod bench;
 mod cli;
+#[cfg(feature = "sim")]
+mod eval;
 mod events;
 pub mod plugins;
 #[cfg(feature = "candle")]
