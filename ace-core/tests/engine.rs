@@ -641,12 +641,14 @@ async fn a_grounder_that_cannot_load_fails_the_run_before_anything_moves() {
 
 /// A camera's grounder that cannot name `cube_3` once it stands in slot 1 (a carry turned it
 /// so that its symbol reads otherwise): queries by name or id miss it, and a click on it names
-/// it `misread_as` with probability `score`.
+/// it `misread_as` with probability `score`. With `hide_named`, a click finds the object really
+/// named so nowhere (as if it had come to slot 1).
 struct MisreadsPlacedCube {
     inner: ace_testkit::FakeGrounder,
     world: FakeWorld,
     misread_as: &'static str,
     score: f32,
+    hide_named: bool,
 }
 
 #[async_trait::async_trait]
@@ -666,6 +668,12 @@ impl ace_core::Grounder for MisreadsPlacedCube {
         Ok(cands
             .into_iter()
             .filter_map(|mut c| {
+                if self.hide_named
+                    && !q.points.is_empty()
+                    && c.object_id.as_deref() == Some(self.misread_as)
+                {
+                    return None;
+                }
                 if c.object_id.as_deref() != Some("cube_3") {
                     return Some(c);
                 }
@@ -689,6 +697,7 @@ impl ace_core::Grounder for MisreadsPlacedCube {
 async fn run_with_misread(
     misread_as: &'static str,
     score: f32,
+    hide_named: bool,
 ) -> (ace_core::RunSummary, Vec<String>) {
     let world = FakeWorld::number_cubes();
     assert!(world.object("cube_9").is_none());
@@ -707,6 +716,7 @@ async fn run_with_misread(
         world: world.clone(),
         misread_as,
         score,
+        hide_named,
     });
     let mut engine = Engine::new(stack);
     let mut events = engine.subscribe();
@@ -722,14 +732,21 @@ async fn run_with_misread(
 
 #[tokio::test(start_paused = true)]
 async fn a_placed_object_that_reads_as_no_known_object_is_found_where_it_was_left() {
-    let (s, reopened) = run_with_misread("cube_9", 0.8).await;
+    let (s, reopened) = run_with_misread("cube_9", 0.8, false).await;
     assert!(s.success(), "{:?}", s.status);
     assert!(reopened.is_empty(), "{reopened:?}");
 }
 
 #[tokio::test(start_paused = true)]
-async fn a_placed_object_confidently_named_as_another_known_one_is_not_taken_for_it() {
-    let (s, reopened) = run_with_misread("cube_plus", 0.9).await;
+async fn a_placed_object_named_as_another_known_one_still_in_its_place_is_ours_misread() {
+    let (s, reopened) = run_with_misread("cube_plus", 0.9, false).await;
+    assert!(s.success(), "{:?}", s.status);
+    assert!(reopened.is_empty(), "{reopened:?}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_placed_object_named_as_another_known_one_gone_from_its_place_is_not_claimed() {
+    let (s, reopened) = run_with_misread("cube_plus", 0.9, true).await;
     assert!(!s.success(), "{:?}", s.status);
     assert!(reopened.contains(&"s1".to_string()), "{reopened:?}");
 }

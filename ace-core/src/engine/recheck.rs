@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use super::events::EventKind;
-use super::step::{choose, query};
+use super::step::{choose, identify, query};
 use super::{Run, place};
 use crate::error::Result;
 use crate::frame::Frame;
@@ -83,14 +83,11 @@ impl Run {
         let cands = self.segment(frame, q).await?;
         let found = match &placed.object_id {
             // Identity matters: another object that fits the text is not the one placed.
-            Some(id) => match cands
-                .into_iter()
-                .find(|c| c.object_id.as_ref() == Some(id) && !c.mask.is_empty())
-            {
+            Some(id) => match identify(cands, id, &self.mem.objects) {
                 Some(c) => Some(c),
                 None => self.left_in_place(goal, placed, frame).await?,
             },
-            None => choose(cands, None, None),
+            None => choose(cands, None, None, &self.mem.objects),
         };
         let Some(found) = found else {
             return Ok(Err(format!("`{}` is not in view", goal.pick.text)));
@@ -125,10 +122,11 @@ impl Run {
 
     /// The placed object found by where the step left it, when the grounder cannot name it now:
     /// a carry may turn a cube so that its symbol reads otherwise (a 6 upside down is a 9 to
-    /// any camera). What stands on the placed region now is taken for it, unless the grounder
-    /// names it, with a probability of at least ½, as another object this task knows: an object
-    /// that stood still keeps its identity, and the task's own placements are journaled, so
-    /// nothing else was put there by the arm.
+    /// any camera). What stands on the placed region now is taken for it: an object that stood
+    /// still keeps its identity, and the task's own placements are journaled, so nothing else
+    /// was put there by the arm. Unless the grounder names it, with a probability of at least
+    /// ½, as another object this task knows and that object is not seen where memory last saw
+    /// it: then the other object may have come here, and ours is not claimed.
     async fn left_in_place(
         &self,
         goal: &SubGoal,
@@ -147,8 +145,11 @@ impl Run {
         }
         if let Some(other) = &hit.object_id
             && Some(other) != placed.object_id.as_ref()
-            && self.mem.objects.contains_key(other)
             && hit.score >= 0.5
+            && let Some(o) = self.mem.objects.get(other)
+            && !self
+                .seen_where_last_seen(goal, o, &placed.region, frame)
+                .await?
         {
             return Ok(None);
         }
@@ -159,6 +160,26 @@ impl Run {
             "re-check: the placed object is where it was left, though not recognised by name"
         );
         Ok(Some(hit))
+    }
+
+    /// Whether the grounder still names `o` where memory last saw it (away from `besides`).
+    async fn seen_where_last_seen(
+        &self,
+        goal: &SubGoal,
+        o: &crate::memory::ObjectRecord,
+        besides: &BinaryMask,
+        frame: &Frame,
+    ) -> Result<bool> {
+        let Some((last, at)) = o.last_mask.as_ref().and_then(|m| Some((m, m.centroid()?))) else {
+            return Ok(false);
+        };
+        let q = query(&goal.pick, TargetKind::Object).with_points(vec![at]);
+        Ok(self.segment(frame, q).await?.into_iter().any(|c| {
+            c.object_id.as_ref() == Some(&o.id)
+                && c.mask.size() == last.size()
+                && c.mask.iou(last).unwrap_or(0.0) >= 0.3
+                && c.mask.iou(besides).unwrap_or(1.0) < 0.3
+        }))
     }
 
     /// Whether the object stands in the zone `name` as grounded on `frame` (its
@@ -191,7 +212,7 @@ impl Run {
         let (mut yes, mut no) = (0, 0);
         while yes * 2 <= n && no * 2 < n {
             let q = GroundQuery::new(name, TargetKind::Zone);
-            match choose(self.segment(frame, q).await?, None, None) {
+            match choose(self.segment(frame, q).await?, None, None, &self.mem.objects) {
                 Some(zone) if place::stands_in(&zone.mask, stands) => yes += 1,
                 _ => no += 1,
             }

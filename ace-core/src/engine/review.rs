@@ -110,7 +110,7 @@ impl Run {
                                 .position(|c| c.mask.get(p.x as u32, p.y as u32));
                             let chosen = match hit {
                                 Some(i) => Some(cands[i].clone()),
-                                None => choose(cands, None, None),
+                                None => choose(cands, None, None, &self.mem.objects),
                             };
                             match chosen {
                                 // The click names the object: its identity replaces the old one.

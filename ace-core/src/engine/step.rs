@@ -81,11 +81,13 @@ fn check_sizes(frame: &Frame, cands: &[Candidate], what: &str) -> Result<()> {
     Ok(())
 }
 
-/// The candidate that keeps identity (same object id) if any, else the best scored one.
+/// The candidate that keeps identity (same object id) if any (see [`identify`]), else the best
+/// scored one.
 pub(super) fn choose(
     cands: Vec<Candidate>,
     want: Option<&ObjectId>,
     avoid: Option<&ObjectId>,
+    known: &Objects,
 ) -> Option<Candidate> {
     let mut cands: Vec<Candidate> = cands
         .into_iter()
@@ -93,13 +95,46 @@ pub(super) fn choose(
         .filter(|c| !c.mask.is_empty())
         .collect();
     if let Some(id) = want
-        && let Some(i) = cands.iter().position(|c| c.object_id.as_ref() == Some(id))
+        && cands.iter().any(|c| c.object_id.as_ref() == Some(id))
     {
-        return Some(cands.swap_remove(i));
+        return identify(cands, id, known);
     }
     cands.sort_by(|a, b| b.score.total_cmp(&a.score));
     cands.into_iter().next()
 }
+
+/// The task's objects by id, as memory last saw them.
+pub(super) type Objects = std::collections::BTreeMap<ObjectId, crate::memory::ObjectRecord>;
+
+/// Of the candidates the grounder names `id`, the one memory says is it. Appearance alone can
+/// name two objects alike (a 9 upside down is a 6 to any camera), and memory knows where each
+/// object of the task was last seen: a candidate where `id` was last seen is it; one that lies
+/// where another object was last seen, and not where `id` was, is that other object and never
+/// `id`; otherwise the grounder's order (best first) stands. `None` when no candidate is left.
+pub(super) fn identify(cands: Vec<Candidate>, id: &ObjectId, known: &Objects) -> Option<Candidate> {
+    let named: Vec<Candidate> = cands
+        .into_iter()
+        .filter(|c| c.object_id.as_ref() == Some(id) && !c.mask.is_empty())
+        .collect();
+    let last_seen = |oid: &ObjectId, c: &Candidate| {
+        known
+            .get(oid)
+            .and_then(|o| o.last_mask.as_ref())
+            .filter(|m| m.size() == c.mask.size())
+            .is_some_and(|m| c.mask.iou(m).unwrap_or(0.0) >= SAME_PLACE_IOU)
+    };
+    if let Some(i) = named.iter().position(|c| last_seen(id, c)) {
+        return named.into_iter().nth(i);
+    }
+    named.into_iter().find(|c| {
+        !known
+            .iter()
+            .any(|(other, o)| other != id && !o.is_zone() && last_seen(other, c))
+    })
+}
+
+/// A candidate overlapping where an object was last seen by this much is in its place.
+const SAME_PLACE_IOU: f32 = 0.3;
 
 pub(super) fn query(q: &ObjectQuery, target: TargetKind) -> GroundQuery {
     GroundQuery {
@@ -292,7 +327,8 @@ impl Run {
         let cands = self
             .segment(frame, query(&goal.pick, TargetKind::Object))
             .await?;
-        let Some(pick) = choose(cands, goal.pick.object_id.as_ref(), None) else {
+        let Some(pick) = choose(cands, goal.pick.object_id.as_ref(), None, &self.mem.objects)
+        else {
             return Ok(None);
         };
         let place_point = self
@@ -328,7 +364,7 @@ impl Run {
                 let cands = self
                     .segment(frame, query(target, TargetKind::Object))
                     .await?;
-                let c = choose(cands, target.object_id.as_ref(), pick_id)
+                let c = choose(cands, target.object_id.as_ref(), pick_id, &self.mem.objects)
                     .ok_or_else(|| not_found(&target.text))?;
                 c.mask.centroid().ok_or_else(|| not_found(&target.text))
             }
@@ -338,7 +374,7 @@ impl Run {
                     target: TargetKind::Zone,
                     ..Default::default()
                 };
-                let zone = choose(self.segment(frame, q).await?, None, None)
+                let zone = choose(self.segment(frame, q).await?, None, None, &self.mem.objects)
                     .ok_or_else(|| not_found(name))?;
                 let occupied: Vec<BinaryMask> = self
                     .mem
@@ -362,7 +398,7 @@ impl Run {
                 let cands = self
                     .segment(frame, query(anchor, TargetKind::Object))
                     .await?;
-                let a = choose(cands, anchor.object_id.as_ref(), pick_id)
+                let a = choose(cands, anchor.object_id.as_ref(), pick_id, &self.mem.objects)
                     .ok_or_else(|| not_found(&anchor.text))?;
                 place::relative_point(&a.mask, pick, *relation, *gap)
             }
@@ -417,8 +453,8 @@ impl Run {
                     .await?;
                 let found = match object_id {
                     // Identity matters here: another object that fits the text is not ours.
-                    Some(id) => cands.into_iter().find(|c| c.object_id.as_ref() == Some(id)),
-                    None => choose(cands, None, None),
+                    Some(id) => identify(cands, id, &self.mem.objects),
+                    None => choose(cands, None, None, &self.mem.objects),
                 };
                 found.map(|c| c.mask)
             }
@@ -475,5 +511,60 @@ impl Run {
             },
         );
         Ok((outcome, Some(region)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mask::BBox;
+    use crate::memory::ObjectRecord;
+
+    fn square(x: u32) -> BinaryMask {
+        BinaryMask::rect(
+            100,
+            40,
+            BBox {
+                x0: x,
+                y0: 10,
+                x1: x + 10,
+                y1: 20,
+            },
+        )
+    }
+
+    fn known(at: &[(&str, u32)]) -> Objects {
+        at.iter()
+            .map(|(id, x)| {
+                let id = ObjectId::from(*id);
+                let o = ObjectRecord {
+                    id: id.clone(),
+                    last_mask: Some(square(*x)),
+                    ..Default::default()
+                };
+                (id, o)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn memory_decides_between_two_objects_that_read_alike() {
+        let six = ObjectId::from("cube_6");
+        // The grounder reads a "6" at x = 10 (p 0.4) and at x = 60 (p 0.8): the 9 upside down.
+        let cands = || {
+            vec![
+                Candidate::new(square(60), 0.8, "6 cube").with_object_id("cube_6"),
+                Candidate::new(square(10), 0.4, "6 cube").with_object_id("cube_6"),
+            ]
+        };
+        let mem = known(&[("cube_6", 10), ("cube_9", 60)]);
+        let c = identify(cands(), &six, &mem).unwrap();
+        assert_eq!(c.mask, square(10), "where the 6 was last seen");
+        // Only the one where the 9 was last seen: not the 6.
+        let only_nine = vec![cands().remove(0)];
+        assert!(identify(only_nine, &six, &mem).is_none());
+        // Without memory of either, the grounder's order stands.
+        let c = identify(cands(), &six, &Objects::new()).unwrap();
+        assert_eq!(c.mask, square(60));
     }
 }
