@@ -12,8 +12,10 @@
 //! It never drifts onto something else silently: fewer pixels than `min_fraction` of the
 //! object's first area is `Track::Lost`, and the returned mask carries a confidence (the seen
 //! share of that area, at most 1) in its metadata. After a loss the window keeps growing until
-//! it covers the frame, and a region that overlaps an object which stood still since the track
-//! started is not taken for the lost one (re-acquisition picks a region that moved).
+//! it covers the frame. Two gates keep the track on its object when others look alike (the
+//! operator cubes share one colour): a region centred where another object stood when the
+//! track started is that object, and the object's centre cannot jump more than `max_jump` per
+//! frame (more for every frame it stayed unseen).
 
 use ace_core::{
     BBox, BackendInfo, BinaryMask, Error, ErrorKind, Frame, GoalMask, PixelPoint, Provenance,
@@ -45,6 +47,10 @@ pub struct TabletopTrackerConfig {
     pub brightness: [f32; 2],
     /// A region smaller than this share of the object's first area is not the object.
     pub min_fraction: f32,
+    /// Farthest the object's centre may move between two tracked frames, metres (a carry
+    /// moves it a few centimetres per frame); the bound grows by this for every frame the
+    /// object stayed unseen.
+    pub max_jump: f64,
 }
 
 impl Default for TabletopTrackerConfig {
@@ -57,6 +63,7 @@ impl Default for TabletopTrackerConfig {
             chroma_tolerance: 0.06,
             brightness: [0.35, 1.8],
             min_fraction: 0.15,
+            max_jump: 0.05,
         }
     }
 }
@@ -82,9 +89,11 @@ struct State {
     last_box: BBox,
     velocity: (f32, f32),
     unseen: u32,
-    /// Pixels of the other objects at the start, which stood still since (re-acquisition
-    /// skips them).
-    others: BinaryMask,
+    /// The object's centre (the mean of its points) when last seen, world frame.
+    centre: Option<Point3<f64>>,
+    /// Centres of the other objects at the start, which stand still while this one moves: a
+    /// region there is that object, however alike it looks (operators share one colour).
+    others: Vec<Point3<f64>>,
 }
 
 /// The pixel tracker.
@@ -119,6 +128,9 @@ impl TabletopTracker {
         }
         if cfg.search_px == 0 {
             return bad("search_px", "must be at least 1");
+        }
+        if !(cfg.max_jump.is_finite() && cfg.max_jump > 0.0) {
+            return bad("max_jump", "must be positive metres");
         }
         Ok(TabletopTracker { cfg, state: None })
     }
@@ -233,8 +245,13 @@ impl TabletopTracker {
         Ok(tol)
     }
 
-    /// The object's region on `frame`, searched in `window`.
-    fn find(&self, frame: &Frame, st: &State, window: BBox) -> Result<Option<BinaryMask>> {
+    /// The object's region on `frame`, searched in `window`, with its centre.
+    fn find(
+        &self,
+        frame: &Frame,
+        st: &State,
+        window: BBox,
+    ) -> Result<Option<(BinaryMask, Point3<f64>)>> {
         let (depth, ext) = geometry(frame)?;
         let (ww, wh) = (window.width() as usize, window.height() as usize);
         let n = ww * wh;
@@ -261,7 +278,7 @@ impl TabletopTracker {
         let (vx, vy) = st.velocity;
         let predicted = st.last.translated(vx.round() as i32, vy.round() as i32);
         let centre = predicted.centroid().or(st.last.centroid());
-        let mut best: Option<(usize, f32, &Vec<usize>)> = None;
+        let mut best: Option<(usize, f32, &Vec<usize>, Point3<f64>)> = None;
         for r in regions.iter().filter(|r| r.len() >= min_px) {
             let at = |i: usize| (window.x0 + (i % ww) as u32, window.y0 + (i / ww) as u32);
             let overlap = r
@@ -271,18 +288,19 @@ impl TabletopTracker {
                     predicted.get(x, y)
                 })
                 .count();
-            if st.unseen > 0 {
-                // Re-acquisition: a region on an object that never moved is that object.
-                let on_others = r
-                    .iter()
-                    .filter(|&&i| {
-                        let (x, y) = at(i);
-                        st.others.get(x, y)
-                    })
-                    .count();
-                if on_others * 2 > r.len() {
-                    continue;
-                }
+            let n_r = r.len() as f64;
+            let c3 = r.iter().fold(Point3::origin(), |acc: Point3<f64>, &i| {
+                acc + points[i].expect("members have points").coords / n_r
+            });
+            if st.others.iter().any(|o| {
+                (o.x - c3.x).hypot(o.y - c3.y) < STILL_XY_M && (o.z - c3.z).abs() < STILL_Z_M
+            }) {
+                continue;
+            }
+            if let Some(last) = st.centre
+                && (c3 - last).norm() > self.cfg.max_jump * f64::from(st.unseen + 1)
+            {
+                continue;
             }
             let (sx, sy) = r.iter().fold((0.0, 0.0), |(a, b), &i| {
                 let (x, y) = at(i);
@@ -292,13 +310,13 @@ impl TabletopTracker {
             let distance = centre.map_or(0.0, |p| p.distance(&c));
             let better = match best {
                 None => true,
-                Some((o, d, _)) => overlap > o || (overlap == o && distance < d),
+                Some((o, d, _, _)) => overlap > o || (overlap == o && distance < d),
             };
             if better {
-                best = Some((overlap, distance, r));
+                best = Some((overlap, distance, r, c3));
             }
         }
-        let Some((_, _, region)) = best else {
+        let Some((_, _, region, c3)) = best else {
             return Ok(None);
         };
         // Close the region's holes (the symbol's ink) within the pixels above the table.
@@ -318,9 +336,15 @@ impl TabletopTracker {
                 );
             }
         }
-        Ok(Some(mask))
+        Ok(Some((mask, c3)))
     }
 }
+
+/// A region whose centre is this close to where another object stood at the start (on the
+/// table, metres) is that object.
+const STILL_XY_M: f64 = 0.02;
+/// … and this close in height, metres (the carried object passes above others).
+const STILL_Z_M: f64 = 0.015;
 
 /// The 4-connected regions of `member` pixels whose neighbouring points are within `max_step`.
 fn components(
@@ -432,15 +456,13 @@ impl Tracker for TabletopTracker {
             max_step: self.cfg.max_step,
             ..ProposalConfig::default()
         };
-        let (w, h) = frame.size();
-        let mut others = BinaryMask::empty(w, h);
+        let mut others = Vec::new();
+        let mut centre = None;
         for p in propose(frame, &cfg)? {
             if p.mask.iou(&pick)? < 0.3 {
-                for (i, &on) in p.mask.as_bytes().iter().enumerate() {
-                    if on != 0 {
-                        others.set(i as u32 % w, i as u32 / w, true);
-                    }
-                }
+                others.push(p.centre);
+            } else if centre.is_none() {
+                centre = Some(p.centre);
             }
         }
         self.state = Some(State {
@@ -451,6 +473,7 @@ impl Tracker for TabletopTracker {
             last_box: b,
             velocity: (0.0, 0.0),
             unseen: 0,
+            centre,
             others,
         });
         Ok(())
@@ -477,7 +500,7 @@ impl Tracker for TabletopTracker {
             self.find(frame, st, win)?
         };
         let st = self.state.as_mut().expect("checked above");
-        let Some(found) = found.filter(|m| !m.is_empty()) else {
+        let Some((found, c3)) = found.filter(|(m, _)| !m.is_empty()) else {
             st.unseen += 1;
             st.velocity = (0.0, 0.0);
             return Ok(Track::Lost);
@@ -495,6 +518,7 @@ impl Tracker for TabletopTracker {
             _ => (0.0, 0.0),
         };
         st.unseen = 0;
+        st.centre = Some(c3);
         st.last_box = found.bbox().expect("not empty");
         let seen = (found.area() as f32 / st.first_area as f32).min(1.0);
         st.last = found.clone();
