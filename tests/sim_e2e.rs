@@ -9,15 +9,7 @@ use ace_core::{
     TaskId, Verdict,
 };
 use ace_testkit::ScriptedApprover;
-use common::{equation, symbol_in};
-
-fn config(name: &str) -> StackConfig {
-    let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
-    let mut cfg = StackConfig::from_file(path).unwrap();
-    cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
-    cfg.engine.save_frames = false;
-    cfg
-}
+use common::{config, equation, symbol_in};
 
 fn set(cfg: &mut StackConfig, slot: Slot, key: &str, value: toml::Value) {
     let mut keys = cfg.slot(slot).keys.clone();

@@ -6,16 +6,8 @@
 mod common;
 
 use ace_backends::sim::{ground_truth_readers, sim_world};
-use ace_core::{BuildContext, Capability, Engine, Registry, Slot, StackConfig, TaskId};
-use common::{equation, symbol_in};
-
-fn config(name: &str) -> StackConfig {
-    let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
-    let mut cfg = StackConfig::from_file(path).unwrap();
-    cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
-    cfg.engine.save_frames = false;
-    cfg
-}
+use ace_core::{BuildContext, Capability, Engine, Registry, TaskId};
+use common::{config, equation, symbol_in};
 
 /// Runs one episode; returns whether the engine reported success and the truth after it.
 async fn episode(

@@ -2,6 +2,16 @@
 
 use ace_backends::sim::SimTruth;
 use ace_backends::sim_oracle::names::canonical_zone;
+use ace_core::{Slot, StackConfig};
+
+/// A config of `configs/`, journaling in memory and saving no frames.
+pub fn config(name: &str) -> StackConfig {
+    let path = format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"));
+    let mut cfg = StackConfig::from_file(path).unwrap();
+    cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
+    cfg.engine.save_frames = false;
+    cfg
+}
 
 /// The symbols of the cubes standing in `zone`.
 pub fn symbol_in(truth: &SimTruth, zone: &str) -> Vec<String> {

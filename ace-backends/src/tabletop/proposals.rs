@@ -128,8 +128,9 @@ pub fn propose(frame: &Frame, cfg: &ProposalConfig) -> Result<Vec<Proposal>> {
     Ok(kept)
 }
 
-/// The 4-connected regions of `member` pixels whose neighbouring points are within `max_step`.
-fn components(
+/// The 4-connected regions of `member` pixels whose neighbouring points are within `max_step`
+/// (every member pixel has a point).
+pub(crate) fn components(
     member: &[bool],
     points: &[Option<Point3<f64>>],
     w: usize,

@@ -25,7 +25,7 @@ use async_trait::async_trait;
 use nalgebra::{Isometry3, Point3};
 use serde::Deserialize;
 
-use super::proposals::{ProposalConfig, propose};
+use super::proposals::{ProposalConfig, components, propose};
 
 /// `[tracker] kind = "tabletop"` keys.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -345,46 +345,6 @@ impl TabletopTracker {
 const STILL_XY_M: f64 = 0.02;
 /// … and this close in height, metres (the carried object passes above others).
 const STILL_Z_M: f64 = 0.015;
-
-/// The 4-connected regions of `member` pixels whose neighbouring points are within `max_step`.
-fn components(
-    member: &[bool],
-    points: &[Option<Point3<f64>>],
-    w: usize,
-    h: usize,
-    max_step: f64,
-) -> Vec<Vec<usize>> {
-    let mut seen = vec![false; w * h];
-    let mut out = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..w * h {
-        if !member[start] || seen[start] {
-            continue;
-        }
-        let mut pixels = Vec::new();
-        seen[start] = true;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            pixels.push(i);
-            let p = points[i].expect("members have points");
-            let (x, y) = (i % w, i / w);
-            let neighbours = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < w).then(|| i + 1),
-                (y > 0).then(|| i - w),
-                (y + 1 < h).then(|| i + w),
-            ];
-            for j in neighbours.into_iter().flatten() {
-                if member[j] && !seen[j] && points[j].is_some_and(|q| (q - p).norm() <= max_step) {
-                    seen[j] = true;
-                    stack.push(j);
-                }
-            }
-        }
-        out.push(pixels);
-    }
-    out
-}
 
 /// Morphological closing (square structuring element of half-side `r`) of a local bitmap.
 fn close(m: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
