@@ -59,6 +59,8 @@ pub(crate) struct Report {
     ece: f64,
     /// Reliability curve: per score bin, (count, mean score, accuracy).
     reliability: Vec<(u64, f64, f64)>,
+    /// Per symbol: (visible, found by query).
+    by_symbol: std::collections::BTreeMap<String, (u64, u64)>,
     wall_s: f64,
 }
 
@@ -163,6 +165,12 @@ pub(crate) async fn eval(args: EvalArgs, registry: Registry) -> anyhow::Result<E
                     iou_sum += f64::from(iou);
                 }
             }
+            let e = report.by_symbol.entry(symbol.to_string()).or_default();
+            e.0 += 1;
+            e.1 += u64::from(first.as_ref().is_some_and(|c| {
+                c.object_id.as_deref() == Some(name.as_str())
+                    && c.mask.iou(&truth).unwrap_or(0.0) >= 0.5
+            }));
             if let Some(at) = truth.eroded(1).centroid().or(truth.centroid()) {
                 let q = GroundQuery::new("that one", TargetKind::Object).with_points(vec![at]);
                 let c = grounder.segment(&frame, &q).await?;
@@ -189,6 +197,17 @@ pub(crate) async fn eval(args: EvalArgs, registry: Registry) -> anyhow::Result<E
         report.mean_mask_iou,
         100.0 * report.named_by_click as f64 / v,
         100.0 * report.ece,
+    );
+    let (mut v69, mut f69, mut vo, mut fo) = (0, 0, 0, 0);
+    for (sym, (v, f)) in &report.by_symbol {
+        if sym == "6" || sym == "9" {
+            (v69, f69) = (v69 + v, f69 + f);
+        } else {
+            (vo, fo) = (vo + v, fo + f);
+        }
+    }
+    println!(
+        "  found by query: 6 and 9 {f69}/{v69}, every other symbol {fo}/{vo} (a 6 turned half a turn is a 9)"
     );
     if let Some(path) = &args.json {
         let json = serde_json::to_string_pretty(&serde_json::json!({
