@@ -1,9 +1,11 @@
 //! `cargo xtask <command>`: the project's set-up and the README's two commands.
 //!
 //! - `cargo xtask setup` — fetch native libraries from their PyPI wheels into a cache outside the
-//!   clone (`$ACE_CACHE`, default `~/.cache/ace`) and link them under the repo.
-//! - `cargo xtask test` — set-up, then every test of the workspace.
-//! - `cargo xtask demo [instruction]` — set-up, then the full ACE loop in MuJoCo.
+//!   clone (`$ACE_CACHE`, default `~/.cache/ace`) and link them under the repo, and build the
+//!   llama-server the `openai` planner's tests talk to (cached the same way).
+//! - `cargo xtask test` — all of set-up, then every test of the workspace.
+//! - `cargo xtask demo [instruction]` — only what the default stack needs (MuJoCo), then the full
+//!   ACE loop in MuJoCo.
 //! - `cargo xtask api [--bless]` — compare ace-core's public API with its committed listing.
 
 mod api;
@@ -35,15 +37,44 @@ fn cargo() -> Command {
     Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
 }
 
-/// Native libraries the backends link, each from its PyPI wheel, by a script under tools/.
-fn setup() -> Result<(), String> {
-    for script in [
-        "tools/setup-mujoco.sh",
-        "tools/setup-onnxruntime.sh",
-        "tools/setup-llama-server.sh",
-    ] {
-        if root().join(script).exists() {
-            run(Command::new("bash").arg(script))?;
+/// One set-up step: a script under tools/, what it sets up, and how long it takes the first
+/// time on a fresh machine (afterwards it finds its cache and returns at once).
+struct Step {
+    script: &'static str,
+    what: &'static str,
+    first_time: &'static str,
+}
+
+/// MuJoCo: the simulator every sim stack links (the demo needs only this).
+const MUJOCO: Step = Step {
+    script: "tools/setup-mujoco.sh",
+    what: "MuJoCo's library, from its PyPI wheel",
+    first_time: "about a minute",
+};
+
+/// ONNX Runtime: the `onnx` and `tabletop` backends.
+const ONNXRUNTIME: Step = Step {
+    script: "tools/setup-onnxruntime.sh",
+    what: "ONNX Runtime's library, from its PyPI wheel",
+    first_time: "about a minute",
+};
+
+/// llama-server: only the `openai` planner's tests against a real model server use it.
+const LLAMA_SERVER: Step = Step {
+    script: "tools/setup-llama-server.sh",
+    what: "llama-server, built from source for the `openai` planner's tests",
+    first_time: "about 7 minutes on 2 cores",
+};
+
+/// Runs the set-up steps, saying what each sets up and how long it may take.
+fn setup(steps: &[Step]) -> Result<(), String> {
+    for step in steps {
+        if root().join(step.script).exists() {
+            eprintln!(
+                "xtask: set-up: {} (the first time: {}; cached in $ACE_CACHE, default ~/.cache/ace)",
+                step.what, step.first_time
+            );
+            run(Command::new("bash").arg(step.script))?;
         }
     }
     Ok(())
@@ -52,14 +83,14 @@ fn setup() -> Result<(), String> {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
-        Some("setup") => setup(),
+        Some("setup") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER]),
         Some("api") => api::api(&root(), args.get(1).map(String::as_str) == Some("--bless")),
-        Some("test") => setup().and_then(|()| {
+        Some("test") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER]).and_then(|()| {
             run(cargo()
                 .args(["test", "--workspace", "--all-features"])
                 .args(&args[1..]))
         }),
-        Some("demo") => setup().and_then(|()| {
+        Some("demo") => setup(&[MUJOCO]).and_then(|()| {
             let instruction = args
                 .get(1)
                 .cloned()
