@@ -26,6 +26,14 @@ enum Command {
     #[cfg(feature = "so101")]
     #[command(subcommand)]
     Arm(crate::arm::ArmCommand),
+    /// The real SO-101 (this build lacks it: says how to get it).
+    #[cfg(not(feature = "so101"))]
+    #[command(hide = true)]
+    Arm {
+        /// Whatever followed `ace arm`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        rest: Vec<String>,
+    },
     /// Run the paper's evaluation protocol in simulation.
     Bench(crate::bench::BenchArgs),
     /// Score the configured grounder against the simulator's segmentation on seeded random
@@ -85,6 +93,8 @@ impl Command {
             Command::Kinds | Command::Plugins(_) => None,
             #[cfg(feature = "so101")]
             Command::Arm(_) => None,
+            #[cfg(not(feature = "so101"))]
+            Command::Arm { .. } => None,
             #[cfg(feature = "candle")]
             Command::Policy(_) => None,
         }
@@ -125,6 +135,9 @@ pub(crate) struct RunArgs {
 /// Parses a stack file and applies the registry's validation.
 pub(crate) fn load_config(path: &PathBuf, registry: &Registry) -> anyhow::Result<StackConfig> {
     let cfg = StackConfig::from_file(path)?;
+    if let Some(why) = crate::features::lacking(&cfg, registry) {
+        anyhow::bail!("{}: {why}", path.display());
+    }
     registry
         .validate(&cfg)
         .with_context(|| format!("{} is not a valid stack", path.display()))?;
@@ -163,6 +176,16 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
             for slot in Slot::ALL {
                 println!("[{slot}] {}", registry.kinds(slot).join(", "));
             }
+            let missing = crate::features::missing(&registry);
+            if !missing.is_empty() {
+                println!("\nnot in this build (cargo feature of ace-cli):");
+                for (slot, kind, feature) in missing {
+                    println!(
+                        "  [{slot}] {kind}: `{feature}` ({})",
+                        crate::features::build_command(feature)
+                    );
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => crate::run::run(args, registry).await,
@@ -171,6 +194,11 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
         Command::Eval(args) => crate::eval::eval(args, registry).await,
         #[cfg(feature = "so101")]
         Command::Arm(cmd) => crate::arm::arm(cmd, registry).await,
+        #[cfg(not(feature = "so101"))]
+        Command::Arm { .. } => Err(anyhow::anyhow!(
+            "`ace arm` drives a real SO-101 over its serial bus, which needs the cargo feature `so101`; this ace was built without it. Build it with: {}",
+            crate::features::build_command("so101")
+        )),
         #[cfg(feature = "candle")]
         Command::Policy(cmd) => crate::policy::policy(cmd),
         Command::Render { config, out, seed } => {

@@ -18,6 +18,7 @@ mod cli;
 #[cfg(feature = "sim")]
 mod eval;
 mod events;
+mod features;
 pub mod plugins;
 #[cfg(feature = "candle")]
 mod policy;
