@@ -435,3 +435,71 @@ fn sigterm_to_the_bench_reaches_its_trial_processes() {
         assert!(!alive, "trial process {pid} outlived the bench");
     }
 }
+
+#[test]
+fn bench_refuses_no_trials_and_an_approver_that_waits_for_a_person() {
+    for (args, says) in [
+        (vec!["--trials", "0"], "--trials must be at least 1"),
+        (vec!["--approval", "terminal"], "runs unattended"),
+    ] {
+        let out = ace()
+            .args([
+                "bench",
+                "--config",
+                "configs/sim-formula.toml",
+                "--task",
+                "formula",
+            ])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn bench_finds_its_phrasing_bank_from_any_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim-formula.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_ace"))
+        .current_dir(dir.path())
+        .args([
+            "bench", "--config", config, "--task", "formula", "--trials", "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn bench_json_to_stdout_is_json_alone() {
+    let out = ace()
+        .args([
+            "bench",
+            "--config",
+            "configs/sim-formula.toml",
+            "--task",
+            "formula",
+            "--trials",
+            "1",
+            "--json",
+            "-",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("stdout is one JSON document");
+    assert_eq!(v["trials"], 1);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("| Method |"));
+}

@@ -41,10 +41,12 @@ pub(crate) struct BenchArgs {
     /// Override `[approval] kind`: `auto` (no human) or `oracle` (simulated human).
     #[arg(long)]
     pub(crate) approval: Option<String>,
-    /// The phrasing bank.
-    #[arg(long, default_value = "configs/bench/phrasings.toml")]
-    pub(crate) phrasings: PathBuf,
-    /// Write every trial's record and the aggregate as JSON here.
+    /// The phrasing bank (default: `bench/phrasings.toml` beside the stack file, as in
+    /// `configs/`).
+    #[arg(long)]
+    pub(crate) phrasings: Option<PathBuf>,
+    /// Write every trial's record and the aggregate as JSON here (`-`: to stdout, alone; the
+    /// table then goes to stderr).
     #[arg(long)]
     pub(crate) json: Option<PathBuf>,
     /// Trials run in parallel, each in its own process.
@@ -70,8 +72,34 @@ fn bench_config(args: &BenchArgs, registry: &Registry) -> anyhow::Result<StackCo
     Ok(cfg)
 }
 
+/// The phrasing bank's path: the one given, else `bench/phrasings.toml` beside the stack file
+/// (so `ace bench` finds it from any directory).
+fn phrasings(args: &BenchArgs) -> PathBuf {
+    args.phrasings.clone().unwrap_or_else(|| {
+        args.config
+            .parent()
+            .unwrap_or(std::path::Path::new("."))
+            .join("bench/phrasings.toml")
+    })
+}
+
+/// What the bench cannot run: no trials, or an approver that waits for a person.
+fn check_args(args: &BenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.trials > 0, "--trials must be at least 1");
+    anyhow::ensure!(args.jobs > 0, "--jobs must be at least 1");
+    if let Some(kind) = &args.approval {
+        anyhow::ensure!(
+            kind != "terminal",
+            "ace bench runs unattended: --approval terminal would wait for a person at every mask; use auto (no human) or oracle (the simulated human)"
+        );
+    }
+    Ok(())
+}
+
 pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result<ExitCode> {
-    let bank = Bank::load(&args.phrasings)?;
+    check_args(&args)?;
+    let phrasings = phrasings(&args);
+    let bank = Bank::load(&phrasings)?;
     let cfg = bench_config(&args, &registry)?;
     // A signal interrupts the running trial (its arm stops) and is forwarded to every trial
     // process; the bench then exits with 128 + the signal.
@@ -163,10 +191,14 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
         .unwrap_or_else(|| "none".into());
     let approval = cfg.slot(Slot::Approval).kind.clone();
     let agg = report::aggregate(args.task, &records);
-    println!(
-        "{}",
-        report::markdown(args.task, &approval, &noise, &agg, &records)
-    );
+    let table = report::markdown(args.task, &approval, &noise, &agg, &records);
+    // `--json -`: stdout is the JSON alone; the table goes to stderr.
+    let json_to_stdout = args.json.as_deref() == Some(std::path::Path::new("-"));
+    if json_to_stdout {
+        eprintln!("{table}");
+    } else {
+        println!("{table}");
+    }
     if let Some(path) = &args.json {
         let json = serde_json::json!({
             "task": args.task,
@@ -178,9 +210,14 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
             "aggregate": agg,
             "records": records,
         });
-        std::fs::write(path, serde_json::to_string_pretty(&json)?)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("records: {}", path.display());
+        let text = serde_json::to_string_pretty(&json)?;
+        if json_to_stdout {
+            println!("{text}");
+        } else {
+            std::fs::write(path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            println!("records: {}", path.display());
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -229,7 +266,7 @@ fn parallel(
                     cmd.arg("--seed")
                         .arg(args.seed.to_string())
                         .arg("--phrasings")
-                        .arg(&args.phrasings)
+                        .arg(phrasings(args))
                         .arg("--only")
                         .arg(i.to_string());
                     if let Some(a) = &args.approval {
