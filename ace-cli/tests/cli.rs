@@ -503,3 +503,26 @@ fn bench_json_to_stdout_is_json_alone() {
     assert_eq!(v["trials"], 1);
     assert!(String::from_utf8_lossy(&out.stderr).contains("| Method |"));
 }
+
+#[test]
+fn every_shipped_config_that_shows_a_command_shows_its_own_file() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs");
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let name = path.file_name().unwrap().to_str().unwrap().to_string();
+        let text = std::fs::read_to_string(&path).unwrap();
+        for line in text.lines().take_while(|l| l.starts_with('#')) {
+            if let Some(i) = line.find("--config ") {
+                let named = line[i + 9..].split_whitespace().next().unwrap();
+                assert_eq!(
+                    named,
+                    format!("configs/{name}"),
+                    "{name}'s header runs another file: {line}"
+                );
+            }
+        }
+    }
+}
