@@ -11,7 +11,7 @@ use clap::{Args, Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "ace", version, about)]
 pub struct Cli {
-    /// More log output on stderr (-v, -vv); `ACE_LOG` overrides.
+    /// More log output on stderr (-v, -vv); `ACE_LOG` (or else `RUST_LOG`) overrides.
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     pub verbose: u8,
     #[command(subcommand)]

@@ -85,10 +85,16 @@ fn init_tracing(verbose: u8) {
         1 => "info,ace_core=debug",
         _ => "debug",
     };
+    // `ACE_LOG`, else the `RUST_LOG` Rust users expect, else the verbosity's default.
     let filter = tracing_subscriber::EnvFilter::try_from_env("ACE_LOG")
+        .or_else(|_| tracing_subscriber::EnvFilter::try_from_default_env())
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    // Colours only for a person at a terminal: escape codes in a pipe or a log file are noise.
+    let colour = std::io::IsTerminal::is_terminal(&std::io::stderr())
+        && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(colour)
         .try_init();
 }

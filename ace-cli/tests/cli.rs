@@ -526,3 +526,27 @@ fn every_shipped_config_that_shows_a_command_shows_its_own_file() {
         }
     }
 }
+
+#[test]
+fn rust_log_works_and_logs_into_a_pipe_carry_no_colour_codes() {
+    let out = ace()
+        .env_remove("ACE_LOG")
+        .env("RUST_LOG", "ace_core=debug")
+        .args([
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "-q",
+            "--task",
+            fresh("cli-test-log").as_str(),
+            "bake a cake",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("DEBUG") && err.contains("TaskStarted"),
+        "{err}"
+    );
+    assert!(!err.contains('\u{1b}'), "escape codes in a pipe: {err:?}");
+}
