@@ -2,6 +2,28 @@
 
 use ace_core::{Event, EventKind};
 
+/// Text a person or a model wrote, made safe for one terminal line: control characters (a
+/// newline, an escape sequence) shown escaped, and at most `max` characters (an ellipsis
+/// says the rest was cut).
+pub(crate) fn echo(text: &str, max: usize) -> String {
+    let mut out = String::new();
+    for (n, c) in text.chars().enumerate() {
+        if n == max {
+            out.push('…');
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// How much of an echoed instruction or message a line shows.
+const ECHO_CHARS: usize = 160;
+
 /// Renders an event as one line, or `None` for events too fine-grained to print.
 pub(crate) fn line(e: &Event) -> Option<String> {
     let step = e
@@ -16,8 +38,9 @@ pub(crate) fn line(e: &Event) -> Option<String> {
             resumed,
         } => {
             format!(
-                "{} task: {instruction}",
-                if *resumed { "resuming" } else { "starting" }
+                "{} task: {}",
+                if *resumed { "resuming" } else { "starting" },
+                echo(instruction, ECHO_CHARS)
             )
         }
         EventKind::SceneSurveyed { objects, zones } => {
@@ -37,7 +60,7 @@ pub(crate) fn line(e: &Event) -> Option<String> {
                 s.push_str(&format!("\n          {}. {st}", i + 1));
             }
             if let Some(m) = message {
-                s.push_str(&format!("\n          planner: {m}"));
+                s.push_str(&format!("\n          planner: {}", echo(m, 4 * ECHO_CHARS)));
             }
             s
         }
@@ -65,7 +88,7 @@ pub(crate) fn line(e: &Event) -> Option<String> {
                 "review: {verdict}{}",
                 feedback
                     .as_ref()
-                    .map(|f| format!(" — \"{f}\""))
+                    .map(|f| format!(" — \"{}\"", echo(f, ECHO_CHARS)))
                     .unwrap_or_default()
             )
         }
@@ -125,4 +148,17 @@ pub(crate) fn waiting_for(e: &Event) -> String {
         _ => "",
     }
     .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn echoed_text_is_one_safe_line() {
+        assert_eq!(
+            super::echo("make 7\n\u{1b}[31mred", 100),
+            "make 7\\n\\u{1b}[31mred"
+        );
+        assert_eq!(super::echo("abcdef", 3), "abc…");
+        assert_eq!(super::echo("plain", 10), "plain");
+    }
 }
