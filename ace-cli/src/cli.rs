@@ -14,6 +14,9 @@ pub struct Cli {
     /// More log output on stderr (-v, -vv); `ACE_LOG` (or else `RUST_LOG`) overrides.
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     pub verbose: u8,
+    /// Print only results: no per-transition lines, no progress bar, warnings and errors only.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    pub quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -127,8 +130,8 @@ pub(crate) struct RunArgs {
     /// Write the run summary as JSON to this file (`-` for stdout).
     #[arg(long)]
     pub(crate) json: Option<PathBuf>,
-    /// Print no per-transition lines.
-    #[arg(short, long)]
+    /// Set from the global `-q`.
+    #[arg(skip)]
     pub(crate) quiet: bool,
 }
 
@@ -145,6 +148,7 @@ pub(crate) fn load_config(path: &PathBuf, registry: &Registry) -> anyhow::Result
 }
 
 pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result<ExitCode> {
+    let quiet = cli.quiet;
     // Plugin kinds must exist before the stack is validated.
     if let Some(path) = cli.command.stack_file() {
         let cfg = StackConfig::from_file(path)?;
@@ -188,8 +192,14 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Run(args) => crate::run::run(args, registry).await,
-        Command::Bench(args) => crate::bench::bench(args, registry).await,
+        Command::Run(mut args) => {
+            args.quiet = quiet;
+            crate::run::run(args, registry).await
+        }
+        Command::Bench(mut args) => {
+            args.quiet = quiet;
+            crate::bench::bench(args, registry).await
+        }
         #[cfg(feature = "sim")]
         Command::Eval(args) => crate::eval::eval(args, registry).await,
         #[cfg(feature = "so101")]

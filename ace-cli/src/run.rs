@@ -208,7 +208,14 @@ fn default_task_id(seed: u64) -> String {
 
 fn print_summary(s: &RunSummary, out: &impl Fn(String)) {
     out(format!("--- summary: {}", s.task_id));
-    out(format!("status     {:?}", s.status));
+    out(format!(
+        "status     {}",
+        match &s.status {
+            ace_core::TaskStatus::Running => "running (not finished)".to_string(),
+            ace_core::TaskStatus::Succeeded => "succeeded".to_string(),
+            ace_core::TaskStatus::Aborted { reason } => format!("aborted: {reason}"),
+        }
+    ));
     out(format!(
         "steps      {} done of {} planned",
         s.steps_done, s.steps_planned

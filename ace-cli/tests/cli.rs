@@ -550,3 +550,27 @@ fn rust_log_works_and_logs_into_a_pipe_carry_no_colour_codes() {
     );
     assert!(!err.contains('\u{1b}'), "escape codes in a pipe: {err:?}");
 }
+
+#[test]
+fn quiet_is_global_and_the_status_is_a_sentence() {
+    let out = ace()
+        .args([
+            "-q",
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "--task",
+            fresh("cli-test-quiet").as_str(),
+            "bake a cake",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("status     aborted: planning failed"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("Aborted {"), "Debug output: {stdout}");
+    assert!(!stdout.contains("starting task"), "not quiet: {stdout}");
+}

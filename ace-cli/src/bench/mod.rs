@@ -56,6 +56,9 @@ pub(crate) struct BenchArgs {
     /// while the object showed, identity switches); each tracked frame costs one more render.
     #[arg(long)]
     pub(crate) score_tracker: bool,
+    /// Set from the global `-q`: no progress bar.
+    #[arg(skip)]
+    pub(crate) quiet: bool,
     /// Run only this trial and print its record as one JSON line (what `--jobs` children do).
     #[arg(long, hide = true)]
     pub(crate) only: Option<usize>,
@@ -140,7 +143,11 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
         println!("{}", serde_json::to_string(&rec?)?);
         return Ok(ExitCode::SUCCESS);
     }
-    let bar = indicatif::ProgressBar::new(args.trials as u64);
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(args.trials as u64)
+    };
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "{spinner} {task} [{bar:30}] {pos}/{len} trials, {elapsed} elapsed, ETA {eta}",
