@@ -24,6 +24,7 @@ pub mod joints;
 pub mod mask;
 pub mod memory;
 pub mod outcome;
+pub mod picture;
 pub mod plugin;
 pub mod registry;
 pub mod spawn;

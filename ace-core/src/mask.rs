@@ -693,10 +693,10 @@ impl GoalMask {
             if v == 0 {
                 continue;
             }
-            let colour: [u8; 3] = if v == PICK_VALUE {
-                [255, 140, 0]
+            let colour = if v == PICK_VALUE {
+                crate::picture::PICK_RGB
             } else {
-                [0, 200, 255]
+                crate::picture::PLACE_RGB
             };
             let edge = x == 0
                 || y == 0

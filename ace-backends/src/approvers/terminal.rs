@@ -107,9 +107,18 @@ impl Approver for TerminalApprover {
             .cfg
             .overlay_dir
             .join(format!("{}-a{}-r{}.png", p.step.id, p.attempt, p.round));
-        p.mask.overlay(&p.frame.rgb)?.save(&path).map_err(|e| {
-            Error::backend(format!("cannot write {}", path.display())).with_source(e)
-        })?;
+        let caption = format!(
+            "{} attempt {} review {}: {}",
+            p.step.id,
+            p.attempt,
+            p.round,
+            p.step.describe()
+        );
+        ace_core::picture::review_picture(&p.mask, &p.frame.rgb, &caption)?
+            .save(&path)
+            .map_err(|e| {
+                Error::backend(format!("cannot write {}", path.display())).with_source(e)
+            })?;
         let header = format!(
             "\nreview {} (attempt {}, round {}): {}\n  {}\n  overlay (pick orange, place cyan): {}\n{HELP}\n> ",
             p.step.id,

@@ -53,6 +53,8 @@ impl Run {
         .await
     }
 
+    /// Journals the mask as a PNG and, with `save_frames`, its review picture (the overlay
+    /// scaled for a screen, with a legend and `caption`).
     pub(super) async fn save_mask(
         &self,
         step: &str,
@@ -60,6 +62,7 @@ impl Run {
         tag: &str,
         mask: &GoalMask,
         frame: &Frame,
+        caption: &str,
     ) -> Result<Option<String>> {
         let store = &self.parts.store;
         let base = format!("{step}-a{attempt}-{tag}");
@@ -67,7 +70,11 @@ impl Run {
             .put_artifact(&self.task, &format!("masks/{base}.png"), &mask.to_png()?)
             .await?;
         if self.parts.config.save_frames {
-            let overlay = mask.overlay(&frame.rgb)?;
+            let overlay = crate::picture::review_picture(
+                mask,
+                &frame.rgb,
+                &format!("{step} attempt {attempt} {tag}: {caption}"),
+            )?;
             store
                 .put_artifact(
                     &self.task,

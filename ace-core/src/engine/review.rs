@@ -152,6 +152,7 @@ impl Run {
                         &format!("corrected-r{round}"),
                         &mask,
                         &frame,
+                        &goal.describe(),
                     )
                     .await?;
                 }

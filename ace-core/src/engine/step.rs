@@ -208,7 +208,14 @@ impl Run {
         )
         .await?;
         let artifact = self
-            .save_mask(&goal.id, attempt, "ground", &grounded.mask, &frame)
+            .save_mask(
+                &goal.id,
+                attempt,
+                "ground",
+                &grounded.mask,
+                &frame,
+                &format!("{} (score {:.2})", goal.describe(), grounded.score),
+            )
             .await?;
         self.add_stage("ground", t);
         self.emit(
@@ -499,8 +506,19 @@ impl Run {
         if self.parts.config.save_frames
             && let Ok(after) = GoalMask::from_regions(&region, &approved.place())
         {
-            self.save_mask(&goal.id, attempt, "verify", &after, &frame)
-                .await?;
+            self.save_mask(
+                &goal.id,
+                attempt,
+                "verify",
+                &after,
+                &frame,
+                &format!(
+                    "{}: {}, overlap {place_iou:.2}",
+                    goal.describe(),
+                    outcome.name()
+                ),
+            )
+            .await?;
         }
         self.emit(
             Some(&goal.id),
