@@ -574,3 +574,29 @@ fn quiet_is_global_and_the_status_is_a_sentence() {
     assert!(!stdout.contains("Aborted {"), "Debug output: {stdout}");
     assert!(!stdout.contains("starting task"), "not quiet: {stdout}");
 }
+
+#[test]
+fn render_writes_the_pictures_and_a_segmentation_legend() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ace()
+        .args(["render", "--config", "configs/sim-formula.toml", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in ["rgb.png", "depth.png", "segmentation.png"] {
+        assert!(dir.path().join(f).is_file(), "{f}");
+    }
+    let legend = std::fs::read_to_string(dir.path().join("segmentation-legend.txt")).unwrap();
+    assert!(
+        legend
+            .lines()
+            .any(|l| l.starts_with('#') && l.ends_with("cube_plus")),
+        "{legend}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("on the table"));
+}
