@@ -139,6 +139,12 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         }
     };
     print_summary(&summary, &out);
+    if let Some(dir) = run_dir(&cfg, &summary.task_id) {
+        out(format!(
+            "run dir    {} (journal, masks/, overlays/, appearance/)",
+            dir.display()
+        ));
+    }
     // In simulation the task is judged against the ground truth too.
     let ground_truth = match sim {
         Some(world) => {
@@ -204,6 +210,32 @@ fn default_task_id(seed: u64) -> String {
         now.subsec_micros(),
         std::process::id()
     )
+}
+
+/// The task's run directory, for a `run-dir` memory: `[memory] path` resolved against the
+/// stack file's folder, with `dir/..` steps taken out (the journal's artifact paths are
+/// relative to it).
+fn run_dir(cfg: &ace_core::StackConfig, task: &ace_core::TaskId) -> Option<std::path::PathBuf> {
+    let slot = cfg.slot(ace_core::Slot::Memory);
+    if slot.kind != "run-dir" {
+        return None;
+    }
+    let path = slot
+        .keys
+        .get("path")
+        .and_then(|v| v.as_str())
+        .unwrap_or("runs");
+    let mut out = std::path::PathBuf::new();
+    for c in cfg.base_dir.join(path).join(task.as_str()).components() {
+        match c {
+            std::path::Component::ParentDir if out.file_name().is_some() => {
+                out.pop();
+            }
+            std::path::Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    Some(out)
 }
 
 fn print_summary(s: &RunSummary, out: &impl Fn(String)) {

@@ -179,6 +179,7 @@ fn bench_smoke_two_trials_per_task_and_the_json_shape() {
 
 #[test]
 fn ace_run_in_simulation_prints_the_fine_grained_score() {
+    let task = fresh("cli-test-score");
     let out = ace()
         .args([
             "run",
@@ -188,7 +189,7 @@ fn ace_run_in_simulation_prints_the_fine_grained_score() {
             "--seed",
             "3",
             "--task",
-            fresh("cli-test-score").as_str(),
+            task.as_str(),
             "make an equation that equals 7",
         ])
         .output()
@@ -204,6 +205,18 @@ fn ace_run_in_simulation_prints_the_fine_grained_score() {
         .find(|l| l.starts_with("score"))
         .unwrap_or_else(|| panic!("no score line: {stdout}"));
     assert!(line.contains("/ 20") && line.contains("target 7"), "{line}");
+    // The run directory is said once, and the journal's side files are relative to it.
+    assert!(
+        stdout.contains(&format!("run dir    runs/{task} ")),
+        "{stdout}"
+    );
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../runs");
+    let journal = std::fs::read_to_string(format!("{root}/{task}/journal.jsonl")).unwrap();
+    assert!(!journal.contains("../"), "paths leave the run directory");
+    assert!(
+        journal.contains("\"artifact\":\"appearance/"),
+        "appearance crops journaled"
+    );
 }
 
 /// A stack like the shipped formula one with one line replaced, written beside it (so its

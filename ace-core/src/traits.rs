@@ -724,7 +724,8 @@ pub trait MemoryStore: Send + Sync {
     /// Stores a side file (a mask PNG, an overlay) for people to look at.
     ///
     /// # Behavior
-    /// - Returns where it went, or `None` for stores that keep no files (the default).
+    /// - Returns where it went, relative to the task's own record (a run directory: `name`
+    ///   itself), or `None` for stores that keep no files (the default).
     async fn put_artifact(
         &self,
         task: &TaskId,

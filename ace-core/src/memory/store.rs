@@ -373,7 +373,9 @@ impl MemoryStore for RunDirStore {
         }
         std::fs::write(&path, bytes)
             .map_err(|e| Self::io_error(format!("cannot write {}", path.display()), e))?;
-        Ok(Some(path.display().to_string()))
+        // Relative to the task's run directory: the journal stays true wherever the run
+        // directory is moved or read from.
+        Ok(Some(name.to_string()))
     }
 }
 
@@ -463,7 +465,8 @@ mod tests {
             .put_artifact(&task, "masks/a.png", b"x")
             .await
             .unwrap();
-        assert!(p.unwrap().ends_with("masks/a.png"));
+        assert_eq!(p.as_deref(), Some("masks/a.png"));
+        assert!(store.task_dir(&task).join("masks/a.png").is_file());
         assert!(store.put_artifact(&task, "../x", b"x").await.is_err());
     }
 
