@@ -156,10 +156,12 @@ pub(crate) async fn eval(args: EvalArgs, registry: Registry) -> anyhow::Result<E
             let symbol = ace_backends::names::symbol_of_cube(name).unwrap_or(name);
             let q = GroundQuery::new(format!("the {symbol} cube"), TargetKind::Object);
             let first = grounder.segment(&frame, &q).await?.into_iter().next();
+            let mut found = false;
             if let Some(c) = &first {
                 let iou = c.mask.iou(&truth)?;
                 let ok = iou >= 0.5 && c.object_id.as_deref() == Some(name.as_str());
                 pairs.push((c.score, ok));
+                found = ok;
                 if ok {
                     report.found_by_query += 1;
                     iou_sum += f64::from(iou);
@@ -167,10 +169,7 @@ pub(crate) async fn eval(args: EvalArgs, registry: Registry) -> anyhow::Result<E
             }
             let e = report.by_symbol.entry(symbol.to_string()).or_default();
             e.0 += 1;
-            e.1 += u64::from(first.as_ref().is_some_and(|c| {
-                c.object_id.as_deref() == Some(name.as_str())
-                    && c.mask.iou(&truth).unwrap_or(0.0) >= 0.5
-            }));
+            e.1 += u64::from(found);
             if let Some(at) = truth.eroded(1).centroid().or(truth.centroid()) {
                 let q = GroundQuery::new("that one", TargetKind::Object).with_points(vec![at]);
                 let c = grounder.segment(&frame, &q).await?;

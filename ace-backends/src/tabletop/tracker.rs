@@ -204,20 +204,15 @@ impl TabletopTracker {
     /// above the table in `frame` and shares the object's colour (the arm's yellow for a yellow
     /// cube) is at most a tenth of the object's own matching pixels.
     fn tolerance_for(&self, frame: &Frame, pick: &BinaryMask, c: Colour) -> Result<f32> {
-        let (depth, ext) = geometry(frame)?;
+        let points = super::proposals::world_points(frame)?;
         let near = pick.dilated(3);
         let (w, _) = frame.size();
         let mut own = Vec::new();
         let mut other = Vec::new();
-        for (i, px) in frame.rgb.pixels().enumerate() {
+        for ((i, px), point) in frame.rgb.pixels().enumerate().zip(&points) {
             let (x, y) = (i as u32 % w, i as u32 / w);
-            let Some(d) = depth.at(x, y) else { continue };
-            let z = (ext
-                * frame
-                    .intrinsics
-                    .unproject(PixelPoint::new(x as f32, y as f32), f64::from(d)))
-            .z;
-            if z - self.cfg.table_z < self.cfg.min_height {
+            let Some(point) = point else { continue };
+            if point.z - self.cfg.table_z < self.cfg.min_height {
                 continue;
             }
             let p = px.0.map(f32::from);

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use super::events::EventKind;
-use super::step::{choose, identify, query};
+use super::step::{SAME_PLACE_IOU, choose, identify, query};
 use super::{Run, place};
 use crate::error::Result;
 use crate::frame::Frame;
@@ -177,8 +177,8 @@ impl Run {
         Ok(self.segment(frame, q).await?.into_iter().any(|c| {
             c.object_id.as_ref() == Some(&o.id)
                 && c.mask.size() == last.size()
-                && c.mask.iou(last).unwrap_or(0.0) >= 0.3
-                && c.mask.iou(besides).unwrap_or(1.0) < 0.3
+                && c.mask.iou(last).unwrap_or(0.0) >= SAME_PLACE_IOU
+                && c.mask.iou(besides).unwrap_or(1.0) < SAME_PLACE_IOU
         }))
     }
 

@@ -134,7 +134,7 @@ pub(super) fn identify(cands: Vec<Candidate>, id: &ObjectId, known: &Objects) ->
 }
 
 /// A candidate overlapping where an object was last seen by this much is in its place.
-const SAME_PLACE_IOU: f32 = 0.3;
+pub(super) const SAME_PLACE_IOU: f32 = 0.3;
 
 pub(super) fn query(q: &ObjectQuery, target: TargetKind) -> GroundQuery {
     GroundQuery {
