@@ -750,3 +750,45 @@ async fn a_placed_object_named_as_another_known_one_gone_from_its_place_is_not_c
     assert!(!s.success(), "{:?}", s.status);
     assert!(reopened.contains(&"s1".to_string()), "{reopened:?}");
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_paused_arm_gets_no_command_until_it_goes_on() {
+    let world = FakeWorld::number_cubes();
+    let arm = RecordingArm::new(Some(world.clone()));
+    let record = arm.record();
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(three_steps()),
+        ScriptedApprover::new(Some(world.clone()), []),
+        arm,
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let handle = engine.handle();
+    let mut events = engine.subscribe();
+    handle.pause(true);
+    assert!(handle.is_paused());
+    let run = tokio::spawn(async move { engine.run(TaskId::new("paused"), "make 3 + 4").await });
+    loop {
+        let e = events.recv().await.unwrap();
+        if matches!(e.kind, EventKind::Paused { paused: true }) {
+            break;
+        }
+    }
+    // A long while later (the paused clock runs on), still nothing sent.
+    tokio::time::sleep(Duration::from_secs(60)).await;
+    assert_eq!(
+        record.lock().unwrap().sent.len(),
+        0,
+        "nothing moves while paused"
+    );
+    handle.pause(false);
+    let s = run.await.unwrap().unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!(record.lock().unwrap().sent.len(), 3 * 8);
+    let mut went_on = false;
+    while let Ok(e) = events.try_recv() {
+        went_on |= matches!(e.kind, EventKind::Paused { paused: false });
+    }
+    assert!(went_on, "the stream says when the arm goes on");
+}

@@ -29,6 +29,35 @@ pub(super) struct Executed {
     pub(super) lost: bool,
 }
 
+/// Waits while the arm is paused (no command is sent meanwhile), saying so on the event
+/// stream when it pauses and when it goes on; a cancellation ends the wait.
+async fn hold_while_paused(
+    parts: &Parts,
+    emitter: &Emitter,
+    step_id: &str,
+    cancel: &CancellationToken,
+) -> Result<()> {
+    let mut rx = parts.pause.subscribe();
+    if !*rx.borrow_and_update() {
+        return Ok(());
+    }
+    emitter.emit(Some(step_id), EventKind::Paused { paused: true });
+    loop {
+        tokio::select! {
+            changed = rx.changed() => {
+                if changed.is_err() || !*rx.borrow_and_update() {
+                    break;
+                }
+            }
+            _ = cancel.cancelled() => {
+                return Err(Error::new(ErrorKind::Cancelled, "cancelled while paused"));
+            }
+        }
+    }
+    emitter.emit(Some(step_id), EventKind::Paused { paused: false });
+    Ok(())
+}
+
 impl Control {
     /// The policy's chunks, receding horizon, on their own task: each chunk's first
     /// `execute_horizon` actions are sent, the tracked mask refreshed between them; ends when the
@@ -87,6 +116,7 @@ impl Control {
                             "cancelled during execution",
                         ));
                     }
+                    hold_while_paused(&parts, &emitter, &step_id, &cancel).await?;
                     let sent = parts.arm.lock().await.send(action).await?;
                     clamped |= sent != *action;
                     ticks += 1;

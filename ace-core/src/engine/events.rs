@@ -135,6 +135,11 @@ pub enum EventKind {
         /// What they said.
         text: String,
     },
+    /// The arm paused (no command is sent until it goes on) or went on.
+    Paused {
+        /// `true` when it paused, `false` when it went on.
+        paused: bool,
+    },
     /// The arm was stopped (every exit path).
     ArmStopped {
         /// Why.

@@ -53,6 +53,7 @@ pub struct EngineHandle {
     user_tx: mpsc::UnboundedSender<String>,
     cancel: CancellationToken,
     reason: Arc<std::sync::Mutex<Option<String>>>,
+    pause: Arc<tokio::sync::watch::Sender<bool>>,
 }
 
 impl EngineHandle {
@@ -81,6 +82,18 @@ impl EngineHandle {
     /// The cancellation token (to tie it to a signal handler).
     pub fn token(&self) -> CancellationToken {
         self.cancel.clone()
+    }
+
+    /// Pauses (`true`) or resumes (`false`) the arm: while paused the control loop sends no
+    /// command (the arm holds where the last one put it) and planning, grounding and review go
+    /// on; the pause takes effect before the next control tick. Cancelling still works.
+    pub fn pause(&self, paused: bool) {
+        self.pause.send_replace(paused);
+    }
+
+    /// Whether the arm is paused.
+    pub fn is_paused(&self) -> bool {
+        *self.pause.borrow()
     }
 }
 
@@ -115,6 +128,8 @@ struct Parts {
     arm: Arc<Mutex<Box<dyn Arm>>>,
     arm_info: ArmInfo,
     config: EngineConfig,
+    /// Whether the arm is paused (see [`EngineHandle::pause`]).
+    pause: Arc<tokio::sync::watch::Sender<bool>>,
 }
 
 /// The closed-loop engine over one stack.
@@ -161,6 +176,7 @@ impl Engine {
                 arm: Arc::new(Mutex::new(stack.arm)),
                 arm_info,
                 config: stack.engine,
+                pause: Arc::new(tokio::sync::watch::Sender::new(false)),
             }),
             camera_tracker: Some((stack.camera, stack.tracker)),
             events,
@@ -185,6 +201,7 @@ impl Engine {
             user_tx: self.user_tx.clone(),
             cancel: self.cancel.clone(),
             reason: self.cancel_reason.clone(),
+            pause: self.parts.pause.clone(),
         }
     }
 
@@ -264,9 +281,17 @@ impl Engine {
             _ = cancel.cancelled() => Err(Error::new(ErrorKind::Cancelled, "run cancelled")),
         };
         // The worker future is gone by now (finished or aborted on drop): stop the arm.
-        let reason = match &result {
-            Ok(s) => format!("task ended: {:?}", s.status),
-            Err(e) => format!("run ended with error: {e}"),
+        let asked = self
+            .cancel_reason
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        let reason = match (&result, asked) {
+            (Ok(s), _) => format!("task ended: {:?}", s.status),
+            (Err(e), Some(why)) if e.kind() == ErrorKind::Cancelled => {
+                format!("interrupted: {why}")
+            }
+            (Err(e), _) => format!("run ended with error: {e}"),
         };
         let stop = self.parts.arm.lock().await.stop().await;
         self.emit_stopped(&reason);
