@@ -47,6 +47,14 @@ enum Command {
     #[cfg(feature = "candle")]
     #[command(subcommand)]
     Policy(crate::policy::PolicyCommand),
+    /// Open the verification console on a finished or killed run: its timeline, masks,
+    /// overlays, outcomes, decisions and dialogue (Ctrl-C ends it).
+    Ui {
+        /// The task's run directory (holding journal.jsonl), e.g. runs/run-…
+        run_dir: PathBuf,
+        #[command(flatten)]
+        serve: ServeArgs,
+    },
     /// Validate a stack file without running it.
     Check {
         /// The stack file.
@@ -93,7 +101,7 @@ impl Command {
             #[cfg(feature = "sim")]
             Command::Eval(args) => Some(&args.config),
             Command::Check { config } | Command::Render { config, .. } => Some(config),
-            Command::Kinds | Command::Plugins(_) => None,
+            Command::Kinds | Command::Plugins(_) | Command::Ui { .. } => None,
             #[cfg(feature = "so101")]
             Command::Arm(_) => None,
             #[cfg(not(feature = "so101"))]
@@ -130,9 +138,32 @@ pub(crate) struct RunArgs {
     /// Write the run summary as JSON to this file (`-` for stdout).
     #[arg(long)]
     pub(crate) json: Option<PathBuf>,
+    /// Serve the verification console (a web page: the mask over the camera view, approve,
+    /// correct, reject, talk to the planner, pause and stop) and review there
+    /// (`[approval] kind = "web"` unless `--approval` says otherwise).
+    #[arg(long)]
+    pub(crate) ui: bool,
+    #[command(flatten)]
+    pub(crate) serve: ServeArgs,
     /// Set from the global `-q`.
     #[arg(skip)]
     pub(crate) quiet: bool,
+}
+
+/// Where the console is served (`ace run --ui`, `ace ui`).
+#[derive(Debug, Args)]
+pub(crate) struct ServeArgs {
+    /// The console's address (default `127.0.0.1`, or `[approval] bind`); anything but loopback
+    /// also needs `--ui-allow-remote`.
+    #[arg(long, value_name = "IP")]
+    pub(crate) ui_bind: Option<std::net::IpAddr>,
+    /// The console's port (default any free one, or `[approval] port`).
+    #[arg(long, value_name = "PORT")]
+    pub(crate) ui_port: Option<u16>,
+    /// Allow a console address other machines can reach: whoever learns the printed URL can
+    /// approve masks and move the arm, and plain HTTP carries it readably (docs/console.md).
+    #[arg(long)]
+    pub(crate) ui_allow_remote: bool,
 }
 
 /// Parses a stack file and applies the registry's validation.
@@ -196,6 +227,7 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
             args.quiet = quiet;
             crate::run::run(args, registry).await
         }
+        Command::Ui { run_dir, serve } => crate::console::look_back(&run_dir, &serve).await,
         Command::Bench(mut args) => {
             args.quiet = quiet;
             crate::bench::bench(args, registry).await

@@ -65,6 +65,40 @@ impl Collector {
     }
 }
 
+/// Writes every event of a run to `path`, one JSON object per line, flushed as it comes (a
+/// killed run keeps all it wrote). The file is opened at the task's first event (so a task
+/// refused before it starts leaves no file) and appended to on resume.
+pub(crate) fn record(
+    mut rx: broadcast::Receiver<Event>,
+    path: std::path::PathBuf,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        use std::io::Write;
+        let mut file: Option<std::fs::File> = None;
+        while let Some(e) = next(&mut rx).await {
+            if file.is_none() {
+                if !matches!(e.kind, ace_core::EventKind::TaskStarted { .. }) {
+                    continue;
+                }
+                match std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&path)
+                {
+                    Ok(f) => file = Some(f),
+                    Err(err) => {
+                        tracing::warn!("cannot write the event record {}: {err}", path.display());
+                        return;
+                    }
+                }
+            }
+            if let (Some(f), Ok(line)) = (file.as_mut(), serde_json::to_string(&e)) {
+                let _ = writeln!(f, "{line}");
+            }
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

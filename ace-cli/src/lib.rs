@@ -15,6 +15,7 @@
 mod arm;
 pub mod bench;
 mod cli;
+mod console;
 #[cfg(feature = "sim")]
 mod eval;
 mod events;
@@ -43,6 +44,7 @@ pub struct CustomBackendsDoc;
 pub fn builtin_registry() -> Registry {
     let mut r = Registry::new();
     ace_backends::register_builtin(&mut r);
+    ace_console::register(&mut r);
     r
 }
 

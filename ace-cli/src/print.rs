@@ -127,6 +127,8 @@ pub(crate) fn line(e: &Event) -> Option<String> {
             s
         }
         EventKind::UserMessage { text } => format!("user: {text}"),
+        EventKind::Paused { paused: true } => "arm paused (no command until it goes on)".into(),
+        EventKind::Paused { paused: false } => "arm goes on".into(),
         EventKind::ArmStopped { reason } => format!("arm stopped ({reason})"),
         EventKind::TaskFinished { status } => format!("finished: {status:?}"),
         // An event this build of `ace` does not know yet (a newer ace-core).

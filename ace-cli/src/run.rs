@@ -35,9 +35,16 @@ async fn journaled_seed(
         .map(|o| o.seed))
 }
 
-pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<ExitCode> {
+pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result<ExitCode> {
     let mut cfg = load_config(&args.config, &registry)?;
-    if let Some(kind) = &args.approval {
+    // `--ui` reviews on the console unless `--approval` names another approver (then the page
+    // only shows the run, takes messages and stops the arm).
+    let approval = match (&args.approval, args.ui) {
+        (Some(kind), _) => Some(kind.clone()),
+        (None, true) => Some("web".to_string()),
+        (None, false) => None,
+    };
+    if let Some(kind) = &approval {
         let keys = if cfg.slot(Slot::Approval).kind == *kind {
             cfg.slot(Slot::Approval).keys.clone()
         } else {
@@ -56,6 +63,19 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         seed,
         stack: cfg.fingerprint(),
     };
+    let json_stdout = args.json.as_ref().is_some_and(|p| p.as_os_str() == "-");
+    let web = cfg.slot(Slot::Approval).kind == "web";
+    let console = (args.ui || web).then(ace_console::Console::new);
+    let console_opts = match &console {
+        Some(_) => Some(crate::console::options(
+            web.then(|| &cfg.slot(Slot::Approval).keys),
+            &args.serve,
+        )?),
+        None => None,
+    };
+    if let Some(c) = &console {
+        ace_console::register_with(&mut registry, c.clone());
+    }
     let ctx = BuildContext::new(cfg.base_dir.clone(), seed);
     let stack = registry.build(&cfg, &ctx)?;
     let sim = ace_backends::sim::sim_world(&ctx, "ace run").ok();
@@ -71,9 +91,31 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         v
     });
     let quiet = args.quiet;
+    let task = match &resume {
+        Some(task) => task.clone(),
+        None => TaskId::new(args.task.clone().unwrap_or_else(|| default_task_id(seed))),
+    };
+    let dir = run_dir(&cfg, &task);
+    let recorder = dir
+        .as_ref()
+        .map(|d| crate::events::record(engine.subscribe(), d.join(ace_console::EVENTS_FILE)));
+    let mut served = None;
+    let mut follower = None;
+    if let (Some(c), Some(opts)) = (&console, console_opts) {
+        served = Some(crate::console::serve(c, opts, json_stdout).await?);
+        c.attach(handle.clone());
+        if let Some(d) = &dir {
+            c.set_run_dir(d.clone());
+        }
+        c.push(ace_console::Push::Hello {
+            task: task.to_string(),
+            mode: "live",
+            artifacts: Vec::new(),
+        });
+        follower = Some(c.follow(engine.subscribe(), engine.store(), task.clone()));
+    }
     // A spinner says the run is alive while a step executes; lines go above it. Without a
     // terminal (pipes, CI) plain lines only. `--json -` keeps stdout for the JSON alone.
-    let json_stdout = args.json.as_ref().is_some_and(|p| p.as_os_str() == "-");
     let spinner = (!quiet && !json_stdout && std::io::IsTerminal::is_terminal(&std::io::stdout()))
         .then(|| {
             let pb = indicatif::ProgressBar::new_spinner();
@@ -106,10 +148,6 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         cancel.interrupt(name);
     })
     .context("cannot install the signal handlers")?;
-    let task = match &resume {
-        Some(task) => task.clone(),
-        None => TaskId::new(args.task.clone().unwrap_or_else(|| default_task_id(seed))),
-    };
     let result = match &resume {
         Some(task) => engine.resume(task.clone()).await,
         None => {
@@ -121,11 +159,32 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
     drop(engine);
     let _ = printer.await;
     let events = collected.await.unwrap_or_default();
-    if let (Err(e), Some(code)) = (&result, caught.exit_code())
+    if let Some(r) = recorder {
+        let _ = r.await;
+    }
+    // The page sees the run's end before the server goes.
+    if let Some(f) = follower {
+        let _ = f.await;
+    }
+    if let Some(s) = served {
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), s.shutdown()).await;
+    }
+    // A signal exits as the shells expect (128 + its number); a stop pressed on the console as
+    // SIGINT's 130: both are "interrupted, resumable".
+    let stopped = caught
+        .exit_code()
+        .or(handle.token().is_cancelled().then_some(130));
+    if let (Err(e), Some(code)) = (&result, stopped)
         && e.kind() == ace_core::ErrorKind::Cancelled
     {
+        let why = if caught.signal().is_some() {
+            "interrupted"
+        } else {
+            "stopped from the console"
+        };
         eprintln!(
-            "arm stopped; task {task} was interrupted. Continue it with: ace run --config {} --resume {task}",
+            "arm stopped; task {task} was {why}. Continue it with: ace run --config {} --resume {task}",
             args.config.display()
         );
         return Ok(ExitCode::from(code));
@@ -139,7 +198,7 @@ pub(crate) async fn run(args: RunArgs, registry: Registry) -> anyhow::Result<Exi
         }
     };
     print_summary(&summary, &out);
-    if let Some(dir) = run_dir(&cfg, &summary.task_id) {
+    if let Some(dir) = &dir {
         out(format!(
             "run dir    {} (journal, masks/, overlays/, appearance/)",
             dir.display()

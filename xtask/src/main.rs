@@ -66,6 +66,13 @@ const LLAMA_SERVER: Step = Step {
     first_time: "about 7 minutes on 2 cores",
 };
 
+/// Chromium and chromedriver: the console's browser tests (Debian packages).
+const CHROMIUM: Step = Step {
+    script: "tools/setup-chromium.sh",
+    what: "headless Chromium and chromedriver (apt), for the console's browser tests",
+    first_time: "about a minute",
+};
+
 /// Runs the set-up steps, saying what each sets up and how long it may take.
 fn setup(steps: &[Step]) -> Result<(), String> {
     for step in steps {
@@ -83,9 +90,9 @@ fn setup(steps: &[Step]) -> Result<(), String> {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
-        Some("setup") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER]),
+        Some("setup") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER, CHROMIUM]),
         Some("api") => api::api(&root(), args.get(1).map(String::as_str) == Some("--bless")),
-        Some("test") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER]).and_then(|()| {
+        Some("test") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER, CHROMIUM]).and_then(|()| {
             run(cargo()
                 .args(["test", "--workspace", "--all-features"])
                 .args(&args[1..]))

@@ -92,8 +92,8 @@ fn check_args(args: &BenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.jobs > 0, "--jobs must be at least 1");
     if let Some(kind) = &args.approval {
         anyhow::ensure!(
-            kind != "terminal",
-            "ace bench runs unattended: --approval terminal would wait for a person at every mask; use auto (no human) or oracle (the simulated human)"
+            kind != "terminal" && kind != "web",
+            "ace bench runs unattended: --approval {kind} would wait for a person at every mask; use auto (no human) or oracle (the simulated human)"
         );
     }
     Ok(())
