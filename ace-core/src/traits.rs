@@ -634,6 +634,13 @@ pub enum Correction {
     },
     /// A mask drawn by the human, used as it is.
     Mask(GoalMask),
+    /// Negative clicks: "not this object". The pick target is grounded again from the step's
+    /// text, leaving out every object under these points (and under earlier negative clicks
+    /// of the same review).
+    Exclude {
+        /// Points on objects that are not the one to pick.
+        points: Vec<PixelPoint>,
+    },
 }
 
 /// What the human said about a proposal.

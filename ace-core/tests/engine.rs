@@ -792,3 +792,71 @@ async fn a_paused_arm_gets_no_command_until_it_goes_on() {
     }
     assert!(went_on, "the stream says when the arm goes on");
 }
+
+/// Says "not this one" once, on the object the first proposal picks, then approves; records the
+/// picks it was shown.
+struct NotThisOne(std::sync::Mutex<Vec<PixelPoint>>);
+
+#[async_trait::async_trait]
+impl ace_core::Approver for NotThisOne {
+    fn info(&self) -> ace_core::BackendInfo {
+        ace_core::BackendInfo::new("test-not-this-one", "one negative click, then approve", [])
+    }
+    async fn review(&self, p: &ace_core::Proposal) -> ace_core::Result<Verdict> {
+        let at = p.mask.pick().centroid().unwrap();
+        let mut seen = self.0.lock().unwrap();
+        seen.push(at);
+        Ok(if seen.len() == 1 {
+            Verdict::Correct(Correction::Exclude { points: vec![at] })
+        } else {
+            Verdict::Approve
+        })
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_negative_click_regrounds_the_pick_without_that_object() {
+    let world = FakeWorld::number_cubes();
+    // A pick the text leaves open: either the 3 or the 6.
+    let mut s1 = step("s1", "cube_3", "slot 1");
+    s1.pick = ace_core::ObjectQuery::text("cube_3 or cube_6");
+    let approver = std::sync::Arc::new(NotThisOne(Default::default()));
+    struct Shared(std::sync::Arc<NotThisOne>);
+    #[async_trait::async_trait]
+    impl ace_core::Approver for Shared {
+        fn info(&self) -> ace_core::BackendInfo {
+            self.0.info()
+        }
+        async fn review(&self, p: &ace_core::Proposal) -> ace_core::Result<Verdict> {
+            self.0.review(p).await
+        }
+    }
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![s1])),
+        Shared(approver.clone()),
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let s = engine.run(TaskId::new("not-this"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!(s.corrections, 1);
+    let seen = approver.0.lock().unwrap().clone();
+    assert_eq!(seen.len(), 2, "shown again after the negative click");
+    let (first, second) = (seen[0], seen[1]);
+    assert!(
+        (first.x - second.x).abs() + (first.y - second.y).abs() > 5.0,
+        "another object: {seen:?}"
+    );
+    let three = world.object("cube_3").unwrap().centre();
+    let moved = if (first.x - three.x).abs() < 3.0 {
+        "cube_6"
+    } else {
+        "cube_3"
+    };
+    assert!(
+        world.in_zone(moved, "slot 1"),
+        "the other object went to slot 1"
+    );
+}

@@ -25,6 +25,8 @@ impl Run {
         object_id: &mut Option<ObjectId>,
     ) -> Result<Reviewed> {
         let mut clicked_place = None;
+        // Points the person said are not the object to pick, over every round of this review.
+        let mut excluded: Vec<PixelPoint> = Vec::new();
         for round in 1..=self.parts.config.max_review_rounds {
             self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
             let proposal = Proposal {
@@ -93,6 +95,61 @@ impl Run {
                     let drawn = m.place();
                     let at = drawn.centroid();
                     return Ok(Reviewed::Approved(m, drawn, at));
+                }
+                Verdict::Correct(Correction::Exclude { points }) => {
+                    self.corrections += 1;
+                    excluded.extend(points);
+                    let q = GroundQuery {
+                        text: goal.pick.text.clone(),
+                        target: TargetKind::Object,
+                        points: Vec::new(),
+                        object_id: None,
+                    };
+                    let under = |m: &BinaryMask| {
+                        excluded
+                            .iter()
+                            .any(|p| m.get(p.x.max(0.0) as u32, p.y.max(0.0) as u32))
+                    };
+                    let current = mask.pick();
+                    let cands: Vec<_> = self
+                        .segment(&frame, q)
+                        .await?
+                        .into_iter()
+                        .filter(|c| !under(&c.mask))
+                        // The object now proposed, if the person said no to it.
+                        .filter(|c| !(under(&current) && c.mask.iou(&current).unwrap_or(0.0) > 0.5))
+                        .collect();
+                    let Some(c) = choose(cands, None, None, &self.mem.objects) else {
+                        tracing::warn!(
+                            "no other object matches \"{}\" after the negative clicks; showing the mask again",
+                            goal.pick.text
+                        );
+                        continue;
+                    };
+                    *object_id = c.object_id.clone();
+                    let target = footprint.centroid().ok_or_else(|| {
+                        Error::perception("the corrected mask has no place region")
+                    })?;
+                    footprint = c.mask.moved_to(target)?;
+                    mask = GoalMask::compose(&c.mask, target)?.with_meta(
+                        Provenance::HumanEdit,
+                        1.0,
+                        frame.sequence,
+                    );
+                    self.commit(Record::MaskSet {
+                        step_id: goal.id.clone(),
+                        mask: mask.clone(),
+                    })
+                    .await?;
+                    self.save_mask(
+                        &goal.id,
+                        attempt,
+                        &format!("corrected-r{round}"),
+                        &mask,
+                        &frame,
+                        &goal.describe(),
+                    )
+                    .await?;
                 }
                 Verdict::Correct(Correction::Points { pick, place }) => {
                     self.corrections += 1;
