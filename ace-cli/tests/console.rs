@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use browser::{Driver, Session, http};
+use browser::{Driver, Session, http, http_bytes};
 use serde_json::json;
 
 /// One browser test at a time: each runs a simulation and a browser on a 2-core machine.
@@ -119,6 +119,32 @@ impl Ace {
     }
 }
 
+impl Ace {
+    /// The centroid of review `id`'s region of `value` (127 pick, 255 place), from the mask
+    /// PNG the page gets.
+    fn centroid(&self, id: u64, value: u8) -> (f64, f64) {
+        let (code, png) = http_bytes(
+            self.port,
+            "GET",
+            &format!("/api/review/{id}/mask.png?token={}", self.token),
+            &[],
+            None,
+        );
+        assert_eq!(code, 200);
+        let m = image::load_from_memory(&png).unwrap().to_luma8();
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+        for (x, y, p) in m.enumerate_pixels() {
+            if p.0[0] == value {
+                sx += x as f64 + 0.5;
+                sy += y as f64 + 0.5;
+                n += 1.0;
+            }
+        }
+        assert!(n > 0.0, "review {id} has no region of {value}");
+        (sx / n, sy / n)
+    }
+}
+
 impl Drop for Ace {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -202,12 +228,15 @@ fn centroid_of(config: &Path, seed: u64, object: &str) -> (f64, f64) {
 
 /// A stack like the shipped formula one with one line replaced, written beside it (so its
 /// relative paths still resolve).
-fn variant(name: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/sim-formula.toml")).unwrap();
-    assert!(text.contains(from), "{from}");
+fn variant(name: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(root().join("configs/sim-formula.toml")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{from}");
+        text = text.replace(from, to);
+    }
     let dir = root().join("target/console-test-configs");
     std::fs::create_dir_all(&dir).unwrap();
-    let text = text.replace(from, to).replace("\"../", "\"../../");
+    let text = text.replace("\"../", "\"../../");
     let p = dir.join(format!("{name}.toml"));
     std::fs::write(&p, text).unwrap();
     p
@@ -369,11 +398,18 @@ fn sigterm(pid: u32) {
 #[test]
 fn a_wrong_mask_is_corrected_by_a_click_and_the_stop_button_stops_the_arm() {
     let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-    // A grounder whose best candidate is always another object.
+    // A grounder that misplaces every zone by (40, 20) px, and whose best candidate for a
+    // text alone is another object.
     let config = variant(
-        "console-wrong-object",
-        "[grounder]\nkind = \"sim-oracle\"\n",
-        "[grounder]\nkind = \"sim-oracle\"\nnoise = { wrong_object_rate = 1.0 }\n",
+        "console-wrong-masks",
+        &[
+            (
+                "[grounder]\nkind = \"sim-oracle\"\n",
+                "[grounder]\nkind = \"sim-oracle\"\nnoise = { wrong_object_rate = 1.0, zone_error_rate = 1.0, zone_shift_px = 40 }\n",
+            ),
+            // Five rounds of review on step 1 (the default gives up after four).
+            ("[engine]\n", "[engine]\nmax_review_rounds = 6\n"),
+        ],
     );
     let task = fresh("console-correct");
     let mut ace = Ace::start(&[
@@ -398,24 +434,94 @@ fn a_wrong_mask_is_corrected_by_a_click_and_the_stop_button_stops_the_arm() {
         "the plan this test knows"
     );
     s.screenshot(&shots().join("5-wrong-mask.png"));
-    // Click where the 1 cube is, in the picture as the page shows it.
-    let (cx, cy) = centroid_of(&config, 0, "cube_1");
     let rect = s.js("const r = document.getElementById('view').getBoundingClientRect(); return [r.width, r.height]", json!([]));
     let (w, h) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());
-    s.click_at(
-        "#view",
-        ((cx / 320.0 - 0.5) * w).round() as i64,
-        ((cy / 240.0 - 0.5) * h).round() as i64,
-    );
+    let click = |(x, y): (f64, f64)| {
+        s.click_at(
+            "#view",
+            ((x / 320.0 - 0.5) * w).round() as i64,
+            ((y / 240.0 - 0.5) * h).round() as i64,
+        )
+    };
+    // The place is wrong (the grounder shifts every zone by (40, 20) px): the slot is 40 px
+    // left of it and 20 px up. A click says where the cube should stand; the first shows how
+    // far the footprint sits from its standing point, the second puts it on the slot.
+    let place = ace.centroid(1, 255);
+    let slot = (place.0 - 40.0, place.1 - 20.0);
+    s.click("input[name='clickmode'][value='place']");
+    click(slot);
     assert_eq!(review(&s, 2), 2, "the corrected mask is shown again");
+    let moved = ace.centroid(2, 255);
+    assert!(
+        (moved.0 - slot.0).abs() < 10.0 && (moved.1 - slot.1).abs() < 10.0,
+        "the place follows the click: {place:?} → {moved:?}, clicked {slot:?}"
+    );
+    click((2.0 * slot.0 - moved.0, 2.0 * slot.1 - moved.1));
+    assert_eq!(review(&s, 3), 3);
+    let placed = ace.centroid(3, 255);
+    assert!(
+        (placed.0 - slot.0).abs() < 2.0 && (placed.1 - slot.1).abs() < 2.0,
+        "{placed:?} vs {slot:?}"
+    );
+    let right = centroid_of(&config, 0, "cube_1");
+    let pick = ace.centroid(3, 127);
+    assert!(
+        (pick.0 - right.0).abs() + (pick.1 - right.1).abs() < 6.0,
+        "the pick is the 1 cube: {pick:?} vs {right:?}"
+    );
+    // A negative click on the 1: "not this object" brings another cube…
+    s.click("input[name='clickmode'][value='not']");
+    click(right);
+    assert_eq!(
+        review(&s, 4),
+        4,
+        "grounded again without it and shown again"
+    );
+    let other = ace.centroid(4, 127);
+    assert!(
+        (other.0 - right.0).abs() + (other.1 - right.1).abs() > 10.0,
+        "the excluded cube is not proposed again: {other:?}"
+    );
+    // …and a click on the 1 takes it back, the corrected place kept.
+    s.click("input[name='clickmode'][value='pick']");
+    click(right);
+    assert_eq!(review(&s, 5), 5);
+    let now = ace.centroid(5, 127);
+    assert!(
+        (now.0 - right.0).abs() + (now.1 - right.1).abs() < 6.0,
+        "{now:?} vs {right:?}; the page: {}",
+        s.js("return document.body.innerText", json!([]))
+    );
+    let kept = ace.centroid(5, 255);
+    assert!(
+        (kept.0 - placed.0).abs() < 2.0 && (kept.1 - placed.1).abs() < 2.0,
+        "the place stays where it was clicked: {kept:?} vs {placed:?}"
+    );
     s.screenshot(&shots().join("6-corrected-by-a-click.png"));
     let said = s.js("return document.body.innerText", json!([]));
-    assert!(said.as_str().unwrap().contains("review 2"), "{said}");
+    assert!(said.as_str().unwrap().contains("review 5"), "{said}");
+    s.click("#approve");
+    // The corrected step lands: the verifier sees the 1 cube in slot 1.
+    s.wait_for(
+        "step 1 to be verified",
+        240,
+        "return [...document.querySelectorAll(\"#log li[data-event='verified']\")].map(l => l.textContent).join(' ')",
+    );
+    let verified = s.js(
+        "return document.querySelector(\"#log li[data-event='verified']\").textContent",
+        json!([]),
+    );
+    assert!(
+        verified.as_str().unwrap().contains("succeeded"),
+        "{verified}"
+    );
+    // Step 2 as proposed (its place is wrong too, but this test stops before it lands).
+    assert_eq!(review(&s, 6), 6);
     s.click("#approve");
     s.wait_for(
-        "execution to begin",
+        "step 2's execution to begin",
         120,
-        "return document.querySelectorAll(\"#log li[data-event='chunk-executed']\").length > 0",
+        "return [...document.querySelectorAll(\"#log li[data-event='step-started']\")].length >= 2 && document.getElementById('log').lastElementChild.dataset.event === 'chunk-executed'",
     );
     s.screenshot(&shots().join("7-executing.png"));
     // Pause: the engine says it holds, and no chunk runs while it does; then it goes on.

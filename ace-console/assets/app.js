@@ -348,8 +348,11 @@ $("view").addEventListener("click", (ev) => {
   if (!p) return;
   marker = { x: p[0], y: p[1] };
   render();
-  note(`re-grounding the ${clickMode === "pick" ? "object" : "place"} at (${p[0].toFixed(0)}, ${p[1].toFixed(0)})…`);
-  answer({ verdict: "correct", [clickMode]: p });
+  // Shift-click says "not this object" whatever the mode.
+  const mode = ev.shiftKey ? "not" : clickMode;
+  const what = { pick: "the object", place: "the place", not: "without the object" }[mode];
+  note(`re-grounding ${what} at (${p[0].toFixed(0)}, ${p[1].toFixed(0)})…`);
+  answer({ verdict: "correct", [mode]: p });
 });
 
 document.querySelectorAll('input[name="clickmode"]').forEach((r) =>
@@ -382,6 +385,7 @@ document.addEventListener("keydown", (ev) => {
   else if (ev.key === "r" || ev.key === "R") { ev.preventDefault(); $("feedback").focus(); }
   else if (ev.key === "p" || ev.key === "P") { clickMode = "pick"; document.querySelector('input[value="pick"]').checked = true; }
   else if (ev.key === "l" || ev.key === "L") { clickMode = "place"; document.querySelector('input[value="place"]').checked = true; }
+  else if (ev.key === "n" || ev.key === "N") { clickMode = "not"; document.querySelector('input[value="not"]').checked = true; }
 });
 
 // Painting: the mask at the camera's size, brushed with the pick value, the place value or 0.

@@ -277,6 +277,8 @@ enum Answer {
     Correct {
         pick: Option<[f32; 2]>,
         place: Option<[f32; 2]>,
+        /// A negative click: not this object.
+        not: Option<[f32; 2]>,
         #[serde(default)]
         tab: String,
     },
@@ -333,7 +335,32 @@ async fn answer(
                 tab,
             )
         }
-        Answer::Correct { pick, place, tab } => {
+        Answer::Correct {
+            not: Some(p),
+            pick: None,
+            place: None,
+            tab,
+        } => {
+            let p = match inside(p) {
+                Ok(p) => p,
+                Err(e) => return bad(StatusCode::BAD_REQUEST, e),
+            };
+            (
+                Verdict::Correct(Correction::Exclude { points: vec![p] }),
+                "correct",
+                Some(format!("not the object at ({:.0}, {:.0})", p.x, p.y)),
+                tab,
+            )
+        }
+        Answer::Correct { not: Some(_), .. } => {
+            return bad(
+                StatusCode::BAD_REQUEST,
+                "a negative click comes alone, without a pick or place point",
+            );
+        }
+        Answer::Correct {
+            pick, place, tab, ..
+        } => {
             let (pick, place) = match (pick.map(inside).transpose(), place.map(inside).transpose())
             {
                 (Ok(a), Ok(b)) => (a, b),

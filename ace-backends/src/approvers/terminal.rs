@@ -36,7 +36,7 @@ impl TerminalApprover {
     }
 }
 
-const HELP: &str = "answer: a = approve | r <why> = reject | p <x> <y> = pick is at pixel | l <x> <y> = place at pixel | q <why> = abort";
+const HELP: &str = "answer: a = approve | r <why> = reject | p <x> <y> = pick is at pixel | l <x> <y> = place at pixel | x <x> <y> = not the object at pixel | q <why> = abort";
 
 /// Parses one answer line; `Err` carries what to tell the person.
 pub fn parse_answer(line: &str) -> std::result::Result<Verdict, String> {
@@ -75,6 +75,9 @@ pub fn parse_answer(line: &str) -> std::result::Result<Verdict, String> {
         "l" | "place" => Ok(Verdict::Correct(Correction::Points {
             pick: None,
             place: Some(point(rest)?),
+        })),
+        "x" | "not" => Ok(Verdict::Correct(Correction::Exclude {
+            points: vec![point(rest)?],
         })),
         "q" | "quit" | "abort" => Ok(Verdict::Abort {
             reason: if rest.is_empty() {
@@ -193,6 +196,10 @@ mod tests {
                 .unwrap_err()
                 .contains("not a number")
         );
+        assert!(matches!(
+            parse_answer("x 5 6"),
+            Ok(Verdict::Correct(Correction::Exclude { points })) if points.len() == 1
+        ));
         assert!(matches!(parse_answer("q"), Ok(Verdict::Abort { .. })));
         assert!(parse_answer("maybe").unwrap_err().contains("not an answer"));
     }

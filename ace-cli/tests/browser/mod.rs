@@ -21,6 +21,18 @@ pub fn http(
     headers: &[(&str, &str)],
     body: Option<&str>,
 ) -> (u16, String) {
+    let (code, bytes) = http_bytes(port, method, path, headers, body);
+    (code, String::from_utf8_lossy(&bytes).to_string())
+}
+
+/// [`http`] with the body as bytes.
+pub fn http_bytes(
+    port: u16,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> (u16, Vec<u8>) {
     let mut s = TcpStream::connect(("127.0.0.1", port)).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
     let body = body.unwrap_or("");
@@ -86,7 +98,7 @@ pub fn http(
         let _ = r.read_to_end(&mut b);
         b
     };
-    (code, String::from_utf8_lossy(&body).to_string())
+    (code, body)
 }
 
 fn decode_base64(s: &str) -> Vec<u8> {
