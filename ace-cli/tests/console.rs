@@ -608,7 +608,32 @@ fn a_rejection_with_feedback_replans_and_a_chat_message_changes_the_plan() {
     );
     assert!(steps.as_str().unwrap().contains("superseded"), "{steps}");
     s.screenshot(&shots().join("9-replanned-after-a-rejection.png"));
-    s.click("#approve");
+    // Painting: the mask as it is, a stroke of the pick brush on the cube, then "Use this
+    // mask" (a painted mask is the person's approval).
+    s.click("#paint");
+    s.wait_for(
+        "the painter",
+        30,
+        "return !document.getElementById('paint-canvas').hidden",
+    );
+    let pick = ace.centroid(2, 127);
+    let rect = s.js(
+        "const r = document.getElementById('paint-canvas').getBoundingClientRect(); return [r.width, r.height]",
+        json!([]),
+    );
+    let (w, h) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());
+    s.click_at(
+        "#paint-canvas",
+        ((pick.0 / 320.0 - 0.5) * w).round() as i64,
+        ((pick.1 / 240.0 - 0.5) * h).round() as i64,
+    );
+    s.screenshot(&shots().join("9b-painting.png"));
+    s.click("#paint-send");
+    s.wait_for(
+        "the painted mask to be taken",
+        60,
+        "return document.getElementById('review-note').textContent.startsWith('mask')",
+    );
     s.wait_for(
         "execution to begin",
         120,
@@ -634,4 +659,10 @@ fn a_rejection_with_feedback_replans_and_a_chat_message_changes_the_plan() {
     s.screenshot(&shots().join("10-replanned-after-a-message.png"));
     s.click("#stop");
     assert_eq!(ace.wait(120), 130, "{}", ace.said());
+    let journal =
+        std::fs::read_to_string(root().join("runs").join(&task).join("journal.jsonl")).unwrap();
+    assert!(
+        journal.contains("\"provenance\":\"human-edit\""),
+        "the painted mask is journaled as the person's"
+    );
 }
