@@ -64,6 +64,26 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
         stack: cfg.fingerprint(),
     };
     let json_stdout = args.json.as_ref().is_some_and(|p| p.as_os_str() == "-");
+    let task = match &resume {
+        Some(task) => task.clone(),
+        None => TaskId::new(args.task.clone().unwrap_or_else(|| default_task_id(seed))),
+    };
+    let dir = run_dir(&cfg, &task);
+    // The terminal reviewer's pictures go in the run directory (review/) unless the stack
+    // file says where.
+    let terminal = cfg.slot(Slot::Approval).kind == "terminal";
+    if let Some(d) = &dir
+        && terminal
+        && !cfg.slot(Slot::Approval).keys.contains_key("overlay_dir")
+    {
+        let mut keys = cfg.slot(Slot::Approval).keys.clone();
+        let review = std::path::absolute(d.join("review")).unwrap_or_else(|_| d.join("review"));
+        keys.insert(
+            "overlay_dir".into(),
+            toml::Value::String(review.to_string_lossy().into_owned()),
+        );
+        cfg.set_slot(Slot::Approval, "terminal", keys);
+    }
     let web = cfg.slot(Slot::Approval).kind == "web";
     let console = (args.ui || web).then(ace_console::Console::new);
     let console_opts = match &console {
@@ -91,11 +111,6 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
         v
     });
     let quiet = args.quiet;
-    let task = match &resume {
-        Some(task) => task.clone(),
-        None => TaskId::new(args.task.clone().unwrap_or_else(|| default_task_id(seed))),
-    };
-    let dir = run_dir(&cfg, &task);
     let recorder = dir
         .as_ref()
         .map(|d| crate::events::record(engine.subscribe(), d.join(ace_console::EVENTS_FILE)));
@@ -116,12 +131,16 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
     }
     // A spinner says the run is alive while a step executes; lines go above it. Without a
     // terminal (pipes, CI) plain lines only. `--json -` keeps stdout for the JSON alone.
-    let spinner = (!quiet && !json_stdout && std::io::IsTerminal::is_terminal(&std::io::stdout()))
-        .then(|| {
-            let pb = indicatif::ProgressBar::new_spinner();
-            pb.enable_steady_tick(std::time::Duration::from_millis(120));
-            pb
-        });
+    // No spinner while a person answers prompts at this terminal: its redraws would hide them.
+    let spinner = (!quiet
+        && !json_stdout
+        && !terminal
+        && std::io::IsTerminal::is_terminal(&std::io::stdout()))
+    .then(|| {
+        let pb = indicatif::ProgressBar::new_spinner();
+        pb.enable_steady_tick(std::time::Duration::from_millis(120));
+        pb
+    });
     let printer = tokio::spawn(async move {
         while let Some(e) = crate::events::next(&mut events).await {
             if quiet {

@@ -613,3 +613,53 @@ fn render_writes_the_pictures_and_a_segmentation_legend() {
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("on the table"));
 }
+
+#[test]
+fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
+    use std::io::Write;
+    let task = fresh("cli-test-terminal");
+    let mut child = ace()
+        .args([
+            "run",
+            "--config",
+            "configs/sim-formula.toml",
+            "--approval",
+            "terminal",
+            "--task",
+            task.as_str(),
+            "make an equation that equals 7",
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A typo first (answered with the help), then three approvals.
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"maybe\na\na\na\n")
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("is not an answer"), "{stdout}");
+    assert!(stdout.contains("3 approved"), "{stdout}");
+    let review = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../runs"))
+        .join(&task)
+        .join("review");
+    let pictures = std::fs::read_dir(&review)
+        .unwrap_or_else(|e| panic!("{}: {e}", review.display()))
+        .count();
+    assert_eq!(
+        pictures,
+        3,
+        "one picture per review in {}",
+        review.display()
+    );
+}
