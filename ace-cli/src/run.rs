@@ -96,11 +96,16 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
     if let Some(c) = &console {
         ace_console::register_with(&mut registry, c.clone());
     }
+    let messages = ace_backends::approvers::MessageSlot::default();
+    if terminal {
+        ace_backends::approvers::register_with_messages(&mut registry, messages.clone());
+    }
     let ctx = BuildContext::new(cfg.base_dir.clone(), seed);
     let stack = registry.build(&cfg, &ctx)?;
     let sim = ace_backends::sim::sim_world(&ctx, "ace run").ok();
     let mut engine = Engine::new(stack).with_origin(origin);
     let handle = engine.handle();
+    let _ = messages.set(handle.clone());
     let mut events = engine.subscribe();
     let mut scorer_events = engine.subscribe();
     let collected = tokio::spawn(async move {

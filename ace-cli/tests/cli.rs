@@ -634,12 +634,12 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // A typo first (answered with the help), then three approvals.
+    // A typo first (answered with the help), a message to the planner, then three approvals.
     child
         .stdin
         .take()
         .unwrap()
-        .write_all(b"maybe\na\na\na\n")
+        .write_all(b"maybe\nm use minus\na\na\na\n")
         .unwrap();
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -649,6 +649,11 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("is not an answer"), "{stdout}");
+    assert!(stdout.contains("sent to the planner"), "{stdout}");
+    assert!(
+        stdout.contains("user: use minus") && stdout.contains("kept the plan"),
+        "the planner heard it after the step and answered: {stdout}"
+    );
     assert!(stdout.contains("3 approved"), "{stdout}");
     let review = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../runs"))
         .join(&task)

@@ -4,7 +4,7 @@ mod terminal;
 
 use ace_core::Registry;
 
-pub use terminal::{TerminalApprover, TerminalConfig, parse_answer};
+pub use terminal::{MessageSlot, TerminalApprover, TerminalConfig, parse_answer};
 
 /// Registers the terminal approver.
 pub fn register(registry: &mut Registry) {
@@ -12,5 +12,18 @@ pub fn register(registry: &mut Registry) {
         Ok(Box::new(TerminalApprover::new(TerminalConfig {
             overlay_dir: ctx.resolve(&cfg.overlay_dir),
         })))
+    });
+}
+
+/// Registers the terminal approver with messages at a review going to the engine `slot` will
+/// hold (`m <text>`).
+pub fn register_with_messages(registry: &mut Registry, slot: MessageSlot) {
+    registry.approver("terminal", move |cfg: TerminalConfig, ctx| {
+        Ok(Box::new(
+            TerminalApprover::new(TerminalConfig {
+                overlay_dir: ctx.resolve(&cfg.overlay_dir),
+            })
+            .with_messages(slot.clone()),
+        ))
     });
 }

@@ -23,16 +23,30 @@ impl Default for TerminalConfig {
     }
 }
 
+/// Where messages typed at a review go: the running engine, once there is one.
+pub type MessageSlot = std::sync::Arc<std::sync::OnceLock<ace_core::EngineHandle>>;
+
 /// A person at the terminal.
 #[derive(Debug)]
 pub struct TerminalApprover {
     cfg: TerminalConfig,
+    messages: Option<MessageSlot>,
 }
 
 impl TerminalApprover {
     /// A reviewer writing overlays to `cfg.overlay_dir`.
     pub fn new(cfg: TerminalConfig) -> Self {
-        TerminalApprover { cfg }
+        TerminalApprover {
+            cfg,
+            messages: None,
+        }
+    }
+
+    /// Lets the person type `m <text>` at a review: the text goes to the engine in `slot` as a
+    /// message for the planner (heard after the current step), and the review goes on.
+    pub fn with_messages(mut self, slot: MessageSlot) -> Self {
+        self.messages = Some(slot);
+        self
     }
 }
 
@@ -135,6 +149,15 @@ impl Approver for TerminalApprover {
             },
             path.display()
         );
+        let messages = self.messages.clone();
+        let header = if messages.is_some() {
+            header.replace(
+                "\n> ",
+                "\n  m <text> = tell the planner (it hears it after this step)\n> ",
+            )
+        } else {
+            header
+        };
         tokio::task::spawn_blocking(move || {
             let stdin = std::io::stdin();
             let mut out = std::io::stdout();
@@ -147,6 +170,20 @@ impl Approver for TerminalApprover {
                         return Ok(Verdict::Abort {
                             reason: "the terminal closed (end of input)".into(),
                         });
+                    }
+                    Ok(_) if messages.is_some() && line.trim_start().starts_with("m ") => {
+                        let text = line.trim_start()[2..].trim().to_string();
+                        let sent = messages.as_ref().and_then(|m| m.get()).map(|h| h.say(text));
+                        let _ = write!(
+                            out,
+                            "{}\n> ",
+                            if sent.is_some() {
+                                "sent to the planner (it hears it after this step); now answer the review"
+                            } else {
+                                "no run is listening for messages yet"
+                            }
+                        );
+                        let _ = out.flush();
                     }
                     Ok(_) => match parse_answer(&line) {
                         Ok(v) => return Ok(v),
