@@ -668,3 +668,73 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         review.display()
     );
 }
+
+#[test]
+fn bench_report_writes_a_page_with_the_papers_rows_charts_and_each_trials_overlays() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("report");
+    let out = ace()
+        .args([
+            "bench",
+            "--config",
+            "configs/sim-formula.toml",
+            "--task",
+            "formula",
+            "--trials",
+            "1",
+            "-q",
+            "--report",
+        ])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    for want in [
+        "paper: ACE (full framework)",
+        "paper: ACE w/o human verification",
+        "this run",
+        "sr.svg",
+        "ga.svg",
+        "failures.svg",
+    ] {
+        assert!(html.contains(want), "{want}");
+    }
+    for chart in ["sr.svg", "ga.svg", "failures.svg"] {
+        let svg = std::fs::read_to_string(report.join(chart)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("<rect"), "{chart}");
+    }
+    // Every overlay the page shows is there.
+    let shown: Vec<&str> = html
+        .split("<img src=\"")
+        .skip(1)
+        .filter_map(|s| s.split('"').next())
+        .filter(|p| p.starts_with("trials/"))
+        .collect();
+    assert!(shown.len() >= 6, "{shown:?}");
+    for p in shown {
+        assert!(report.join(p).is_file(), "{p}");
+    }
+    // A report never writes into a directory that has something in it.
+    let again = ace()
+        .args([
+            "bench",
+            "--config",
+            "configs/sim-formula.toml",
+            "--task",
+            "formula",
+            "--trials",
+            "1",
+            "-q",
+            "--report",
+        ])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("not empty"));
+}

@@ -5,6 +5,7 @@
 //! metrics; `--approval auto | oracle` is the paper's human-verification ablation.
 
 pub mod bank;
+mod html;
 pub mod probe;
 mod report;
 pub mod score;
@@ -56,6 +57,10 @@ pub(crate) struct BenchArgs {
     /// while the object showed, identity switches); each tracked frame costs one more render.
     #[arg(long)]
     pub(crate) score_tracker: bool,
+    /// Write an HTML report into this (new or empty) directory: the table beside the
+    /// paper's, SR / GA charts with intervals, failures by stage, every trial's overlays.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) report: Option<PathBuf>,
     /// Set from the global `-q`: no progress bar.
     #[arg(skip)]
     pub(crate) quiet: bool,
@@ -69,8 +74,20 @@ fn bench_config(args: &BenchArgs, registry: &Registry) -> anyhow::Result<StackCo
     if let Some(kind) = &args.approval {
         cfg.set_slot(Slot::Approval, kind.clone(), toml::Table::new());
     }
-    // Thousands of masks per run are not worth a PNG each.
+    // Thousands of masks per run are not worth a PNG each, unless a report shows them: then
+    // each trial keeps a run directory under the report's trials/.
     cfg.engine.save_frames = false;
+    if let Some(dir) = &args.report {
+        cfg.engine.save_frames = true;
+        let trials = std::path::absolute(dir.join("trials"))
+            .with_context(|| format!("--report {}", dir.display()))?;
+        let mut keys = toml::Table::new();
+        keys.insert(
+            "path".into(),
+            toml::Value::String(trials.to_string_lossy().into_owned()),
+        );
+        cfg.set_slot(Slot::Memory, "run-dir", keys);
+    }
     registry.validate(&cfg).context("bench stack")?;
     Ok(cfg)
 }
@@ -101,6 +118,14 @@ fn check_args(args: &BenchArgs) -> anyhow::Result<()> {
 
 pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result<ExitCode> {
     check_args(&args)?;
+    if let (Some(dir), None) = (&args.report, args.only) {
+        let used = std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some());
+        anyhow::ensure!(
+            !used,
+            "--report {}: the directory is not empty; give a new one (a report keeps its trials' run directories there)",
+            dir.display()
+        );
+    }
     let phrasings = phrasings(&args);
     let bank = Bank::load(&phrasings)?;
     let cfg = bench_config(&args, &registry)?;
@@ -206,17 +231,27 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
     } else {
         println!("{table}");
     }
+    let json = serde_json::json!({
+        "task": args.task,
+        "trials": args.trials,
+        "seed": args.seed,
+        "config": args.config,
+        "approval": approval,
+        "noise": noise,
+        "aggregate": agg,
+        "records": records,
+    });
+    if let Some(dir) = &args.report {
+        let setting = format!("approval {approval}, grounder noise {noise}");
+        html::write(dir, args.task, &setting, &agg, &records, &json)?;
+        let line = format!("report: {}", dir.join("index.html").display());
+        if json_to_stdout {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    }
     if let Some(path) = &args.json {
-        let json = serde_json::json!({
-            "task": args.task,
-            "trials": args.trials,
-            "seed": args.seed,
-            "config": args.config,
-            "approval": approval,
-            "noise": noise,
-            "aggregate": agg,
-            "records": records,
-        });
         let text = serde_json::to_string_pretty(&json)?;
         if json_to_stdout {
             println!("{text}");
@@ -281,6 +316,9 @@ fn parallel(
                     }
                     if args.score_tracker {
                         cmd.arg("--score-tracker");
+                    }
+                    if let Some(dir) = &args.report {
+                        cmd.arg("--report").arg(dir);
                     }
                     let out = cmd
                         .stdout(Stdio::piped())

@@ -201,7 +201,11 @@ pub async fn run_trial(
     arm.insert("layout".into(), toml::Value::Table(layout));
     let arm_kind = cfg.slot(Slot::Arm).kind.clone();
     cfg.set_slot(Slot::Arm, arm_kind, arm);
-    cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
+    // A trial's journal stays in memory, except for a report (`save_frames`, set only by
+    // `--report`), whose run directories keep the overlays the page shows.
+    if !cfg.engine.save_frames {
+        cfg.set_slot(Slot::Memory, "in-memory", toml::Table::new());
+    }
     registry.validate(&cfg)?;
     let ctx = BuildContext::new(cfg.base_dir.clone(), ep.seed);
     let mut stack = registry.build(&cfg, &ctx)?;
