@@ -53,7 +53,7 @@ pub(crate) fn line(e: &Event) -> Option<String> {
         } => {
             let head = match scope {
                 None => "plan".to_string(),
-                Some(s) => format!("revised ({s:?})"),
+                Some(s) => format!("revised ({s})"),
             };
             let mut s = format!("{head}: {} step(s)", steps.len());
             for (i, st) in steps.iter().enumerate() {
@@ -130,7 +130,7 @@ pub(crate) fn line(e: &Event) -> Option<String> {
         EventKind::Paused { paused: true } => "arm paused (no command until it goes on)".into(),
         EventKind::Paused { paused: false } => "arm goes on".into(),
         EventKind::ArmStopped { reason } => format!("arm stopped ({reason})"),
-        EventKind::TaskFinished { status } => format!("finished: {status:?}"),
+        EventKind::TaskFinished { status } => format!("finished: {status}"),
         // An event this build of `ace` does not know yet (a newer ace-core).
         other => format!("{other:?}"),
     };

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use ace_core::memory::{Memory, TaskStatus};
+use ace_core::memory::Memory;
 use ace_core::{EngineHandle, Event, EventKind, MemoryStore, TaskId, Verdict};
 use serde::Serialize;
 use tokio::sync::{broadcast, oneshot};
@@ -444,11 +444,7 @@ pub(crate) fn memory_push(mem: &Memory) -> Push {
                 text: t.text,
             })
             .collect(),
-        status: match &mem.live.status {
-            TaskStatus::Running => "running".into(),
-            TaskStatus::Succeeded => "succeeded".into(),
-            TaskStatus::Aborted { reason } => format!("aborted: {reason}"),
-        },
+        status: mem.live.status.to_string(),
     }
 }
 

@@ -76,6 +76,16 @@ pub enum ReplanScope {
     Global,
 }
 
+impl std::fmt::Display for ReplanScope {
+    /// `local` or `global`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ReplanScope::Local => "local",
+            ReplanScope::Global => "global",
+        })
+    }
+}
+
 /// What the engine does after an outcome.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "decision", rename_all = "kebab-case")]

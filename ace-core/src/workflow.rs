@@ -54,6 +54,18 @@ pub enum Relation {
     Behind,
 }
 
+impl std::fmt::Display for Relation {
+    /// In words: `left of`, `right of`, `in front of`, `behind`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Relation::LeftOf => "left of",
+            Relation::RightOf => "right of",
+            Relation::InFrontOf => "in front of",
+            Relation::Behind => "behind",
+        })
+    }
+}
+
 /// Where the picked object goes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -99,7 +111,7 @@ impl PlaceSpec {
                 anchor,
                 relation,
                 gap,
-            } => format!("{relation:?} {} (gap {gap})", anchor.text),
+            } => format!("{relation} {} (gap {gap})", anchor.text),
             PlaceSpec::Point { at } => format!("at pixel ({:.0}, {:.0})", at.x, at.y),
         }
     }

@@ -287,7 +287,7 @@ impl Engine {
             .unwrap_or_else(|p| p.into_inner())
             .clone();
         let reason = match (&result, asked) {
-            (Ok(s), _) => format!("task ended: {:?}", s.status),
+            (Ok(s), _) => format!("task ended: {}", s.status),
             (Err(e), Some(why)) if e.kind() == ErrorKind::Cancelled => {
                 format!("interrupted: {why}")
             }

@@ -191,6 +191,17 @@ pub enum TaskStatus {
     },
 }
 
+impl std::fmt::Display for TaskStatus {
+    /// A person's words: `running`, `succeeded`, `aborted: <reason>`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TaskStatus::Running => f.write_str("running"),
+            TaskStatus::Succeeded => f.write_str("succeeded"),
+            TaskStatus::Aborted { reason } => write!(f, "aborted: {reason}"),
+        }
+    }
+}
+
 /// Live execution memory: the fast timescale.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LiveState {
