@@ -409,6 +409,8 @@ fn changes_memory(kind: &EventKind) -> bool {
         EventKind::TaskStarted { .. }
             | EventKind::Planned { .. }
             | EventKind::StepStarted { .. }
+            // A correction may have edited the step just before it is shown again.
+            | EventKind::ReviewRequested { .. }
             | EventKind::Decided { .. }
             | EventKind::Rechecked { .. }
             | EventKind::UserMessage { .. }

@@ -237,6 +237,14 @@ impl Workflow {
         Ok(())
     }
 
+    /// Replaces the active step's sub-goal in place (same place in the workflow, same status):
+    /// a person's correction of what it picks. Nothing happens when every step is done.
+    pub fn edit_active(&mut self, goal: SubGoal) {
+        if let Some(s) = self.steps.get_mut(self.cursor) {
+            s.goal = goal;
+        }
+    }
+
     /// Local revision: the active step is superseded by `goals` (usually one).
     pub fn replace_active(&mut self, goals: Vec<SubGoal>) {
         let at = self.cursor.min(self.steps.len());

@@ -487,11 +487,30 @@ async fn correction_by_click_regrounds_the_pick() {
         cfg(),
     );
     let mut engine = Engine::new(stack);
+    let store = engine.store();
     let s = engine.run(TaskId::new("click"), "x").await.unwrap();
     assert!(s.success(), "{:?}", s.status);
     assert!(
         world.in_zone("cube_6", "slot 1"),
         "the clicked object was moved"
+    );
+    // The step follows the choice: the workflow and the report name the clicked object.
+    let records = store.load(&TaskId::new("click")).await.unwrap();
+    assert!(
+        records.iter().any(
+            |r| matches!(r, ace_core::Record::StepEdited { step_id, goal }
+                if step_id == "s1" && goal.pick.object_id.as_deref() == Some("cube_6"))
+        ),
+        "the edit is journaled"
+    );
+    let mem = ace_core::Memory::replay_checked(&records).unwrap();
+    let step = &mem.live.workflow.steps()[0].goal;
+    assert_eq!(step.pick.object_id.as_deref(), Some("cube_6"));
+    assert!(
+        s.reports[0].description.contains(&step.pick.text) && step.pick.text != "cube_3",
+        "{:?} / {}",
+        step.pick,
+        s.reports[0].description
     );
 }
 

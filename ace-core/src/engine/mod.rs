@@ -684,9 +684,17 @@ impl Run {
                         step::Evidence::default(),
                     ),
                 };
+            // The step as it ended: a correction may have edited what it picks.
+            let described = self
+                .mem
+                .live
+                .workflow
+                .active()
+                .filter(|g| g.id == goal.id)
+                .map_or_else(|| goal.describe(), |g| g.describe());
             let report = StepReport {
                 step_id: goal.id.clone(),
-                description: goal.describe(),
+                description: described,
                 outcome: outcome.clone(),
                 attempt: used.executions,
                 ticks: evidence.ticks,

@@ -24,13 +24,15 @@ impl Run {
         attempt: u32,
         object_id: &mut Option<ObjectId>,
     ) -> Result<Reviewed> {
+        // The step as the person has made it: a click on another object edits what it picks.
+        let mut shown = goal.clone();
         let mut clicked_place = None;
         // Points the person said are not the object to pick, over every round of this review.
         let mut excluded: Vec<PixelPoint> = Vec::new();
         for round in 1..=self.parts.config.max_review_rounds {
             self.emit(Some(&goal.id), EventKind::ReviewRequested { round });
             let proposal = Proposal {
-                step: goal.clone(),
+                step: shown.clone(),
                 mask: mask.clone(),
                 frame: frame.clone(),
                 attempt,
@@ -127,6 +129,8 @@ impl Run {
                         continue;
                     };
                     *object_id = c.object_id.clone();
+                    self.follow_choice(&mut shown, object_id.as_ref(), &c.label)
+                        .await?;
                     let target = footprint.centroid().ok_or_else(|| {
                         Error::perception("the corrected mask has no place region")
                     })?;
@@ -173,6 +177,8 @@ impl Run {
                                 // The click names the object: its identity replaces the old one.
                                 Some(c) => {
                                     *object_id = c.object_id.clone().or(object_id.take());
+                                    self.follow_choice(&mut shown, object_id.as_ref(), &c.label)
+                                        .await?;
                                     c.mask
                                 }
                                 None => mask.pick(),
@@ -219,5 +225,40 @@ impl Run {
             "no agreement on the mask after {} review rounds",
             self.parts.config.max_review_rounds
         )))
+    }
+
+    /// After a correction chose object `chosen` (its grounder label `label`): when that is
+    /// another object than the step names, the step is edited to name it (journaled, so the
+    /// workflow, retries and the planner follow the person's choice) and `shown` with it.
+    async fn follow_choice(
+        &mut self,
+        shown: &mut SubGoal,
+        chosen: Option<&ObjectId>,
+        label: &str,
+    ) -> Result<()> {
+        let Some(id) = chosen else {
+            return Ok(());
+        };
+        if shown.pick.object_id.as_ref() == Some(id) {
+            return Ok(());
+        }
+        let name = self
+            .mem
+            .objects
+            .get(id)
+            .map(|o| o.name.clone())
+            .filter(|n| !n.is_empty())
+            .unwrap_or_else(|| label.to_string());
+        let text = if name.starts_with("the ") {
+            name
+        } else {
+            format!("the {name}")
+        };
+        shown.pick = crate::workflow::ObjectQuery::object(id.clone(), text);
+        self.commit(Record::StepEdited {
+            step_id: shown.id.clone(),
+            goal: shown.clone(),
+        })
+        .await
     }
 }

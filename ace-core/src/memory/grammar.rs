@@ -44,6 +44,7 @@ fn name(r: &Record) -> &'static str {
         Record::TaskStarted { .. } => "task-started",
         Record::WorkflowSet { .. } => "workflow-set",
         Record::MaskSet { .. } => "mask-set",
+        Record::StepEdited { .. } => "step-edited",
         Record::Tracking { .. } => "tracking",
         Record::AttemptsSet { .. } => "attempts-set",
         Record::StepReported { .. } => "step-reported",
@@ -105,6 +106,7 @@ pub(super) fn replay_checked(records: &[Record]) -> Result<Memory, JournalError>
                 planned = true;
             }
             Record::MaskSet { step_id, .. }
+            | Record::StepEdited { step_id, .. }
             | Record::AttemptsSet { step_id, .. }
             | Record::Advanced { step_id, .. } => must_be_active(step_id)?,
             Record::StepReported { report } => must_be_active(&report.step_id)?,
@@ -220,6 +222,25 @@ mod tests {
         .unwrap_err();
         assert_eq!(e.line, 4);
         assert!(e.message.contains("active step is `s2`"), "{e}");
+        // A person's edit names the active step; the step keeps its place and status.
+        let edit = |id: &str| Record::StepEdited {
+            step_id: id.into(),
+            goal: SubGoal {
+                id: id.into(),
+                pick: ObjectQuery::object("cube_6", "the 6 cube"),
+                place: PlaceSpec::Zone {
+                    name: "slot 1".into(),
+                },
+                rationale: String::new(),
+            },
+        };
+        let m = replay_checked(&[started(), plan(&["s1", "s2"], None), edit("s1")]).unwrap();
+        assert_eq!(m.live.workflow.active().unwrap().pick.text, "the 6 cube");
+        assert_eq!(m.live.workflow.cursor(), 0);
+        assert_eq!(
+            line_of(&[started(), plan(&["s1", "s2"], None), edit("s2")]),
+            3
+        );
         assert_eq!(
             line_of(&[
                 started(),

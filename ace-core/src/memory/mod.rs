@@ -17,7 +17,7 @@ pub use store::{InMemoryStore, JOURNAL_FILE, LOCK_FILE, RunDirStore};
 
 use crate::mask::{BinaryMask, GoalMask, PixelPoint};
 use crate::outcome::{ReplanScope, StepReport};
-use crate::workflow::{ObjectId, Workflow};
+use crate::workflow::{ObjectId, SubGoal, Workflow};
 
 /// Identity of one task (one instruction's run); names its journal.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -312,6 +312,14 @@ pub enum Record {
         /// The mask.
         mask: GoalMask,
     },
+    /// A person's correction changed what the active step picks (the same step, its pick
+    /// now naming the object they chose).
+    StepEdited {
+        /// The active step.
+        step_id: String,
+        /// The step as it is now.
+        goal: SubGoal,
+    },
     /// The tracker started or stopped following the active mask.
     Tracking {
         /// Whether it is tracking now.
@@ -441,6 +449,16 @@ impl Memory {
                 }
             }
             Record::MaskSet { mask, .. } => self.live.active_mask = Some(mask.clone()),
+            Record::StepEdited { step_id, goal } => {
+                if self
+                    .live
+                    .workflow
+                    .active()
+                    .is_some_and(|g| &g.id == step_id)
+                {
+                    self.live.workflow.edit_active(goal.clone());
+                }
+            }
             Record::Tracking { on } => self.live.tracking = *on,
             Record::AttemptsSet { step_id, attempts } => {
                 self.live.attempts.insert(step_id.clone(), *attempts);
@@ -502,7 +520,7 @@ impl Memory {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::workflow::{ObjectQuery, PlaceSpec, SubGoal};
+    use crate::workflow::{ObjectQuery, PlaceSpec};
 
     #[test]
     fn replay_rebuilds_state_and_bounds_dialogue() {
