@@ -639,7 +639,7 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         .stdin
         .take()
         .unwrap()
-        .write_all(b"maybe\nm use minus\na\na\na\n")
+        .write_all(b"maybe\nm use minus\np 1\na\na\na\n")
         .unwrap();
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -654,7 +654,12 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         stdout.contains("user: use minus") && stdout.contains("kept the plan"),
         "the planner heard it after the step and answered: {stdout}"
     );
-    assert!(stdout.contains("3 approved"), "{stdout}");
+    // `p 1`: the object numbered 1 on the picture (the 1 cube, which step 1 picks anyway).
+    assert!(
+        stdout.contains("numbered on the picture: 1 1 cube, 2 2 cube"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("3 approved, 1 corrected"), "{stdout}");
     let review = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../runs"))
         .join(&task)
         .join("review");
@@ -663,7 +668,7 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         .count();
     assert_eq!(
         pictures,
-        3,
+        4,
         "one picture per review in {}",
         review.display()
     );

@@ -60,7 +60,7 @@ pub use outcome::{Decision, Outcome, ReplanScope, StepReport};
 pub use registry::{BuildContext, Registry, SharedKey, Stack};
 pub use traits::{
     Approver, Arm, ArmInfo, BackendInfo, Camera, Candidate, Capability, Correction, Delta,
-    GroundQuery, Grounder, MemoryStore, Plan, PlanRequest, Planner, PolicyInput, Proposal,
+    GroundQuery, Grounder, Mark, MemoryStore, Plan, PlanRequest, Planner, PolicyInput, Proposal,
     ReplanRequest, TargetKind, Track, Tracker, VaPolicy, Verdict,
 };
 pub use workflow::{ObjectId, ObjectQuery, PlaceSpec, Relation, SubGoal, Workflow};

@@ -61,6 +61,34 @@ pub fn review_picture(mask: &GoalMask, rgb: &RgbImage, caption: &str) -> Result<
     Ok(out)
 }
 
+/// [`review_picture`] with each of `marks` numbered where it was last seen: a white number on
+/// a dark tab just above the object (the pick and place colours stay the mask's alone).
+///
+/// # Errors
+/// When the mask and the frame differ in size.
+pub fn review_picture_marked(
+    mask: &GoalMask,
+    rgb: &RgbImage,
+    caption: &str,
+    marks: &[crate::traits::Mark],
+) -> Result<RgbImage> {
+    let mut out = review_picture(mask, rgb, caption)?;
+    let (w, h) = rgb.dimensions();
+    let k = SCREEN_PX.div_ceil(w.max(h).max(1)).max(1);
+    for m in marks {
+        let label = m.number.to_string();
+        let tw = 16 * label.len() as u32 + 6;
+        let x = ((m.at.x.max(0.0) as u32) * k).saturating_sub(tw / 2);
+        let y = ((m.at.y.max(0.0) as u32) * k).saturating_sub(26 + 6 * k);
+        if x + tw > w * k || y + 22 > h * k {
+            continue;
+        }
+        fill(&mut out, x, y, tw, 22, Rgb([20, 20, 20]));
+        text(&mut out, x + 3, y + 3, &label, 2, Rgb([255, 255, 255]));
+    }
+    Ok(out)
+}
+
 /// `s` in at most `n` characters, "..." marking a cut.
 fn fit(s: &str, n: usize) -> String {
     if s.chars().count() <= n {
@@ -111,6 +139,38 @@ fn text(img: &mut RgbImage, x0: u32, y0: u32, s: &str, scale: u32, c: Rgb<u8>) -
 mod tests {
     use super::*;
     use crate::mask::{BBox, BinaryMask, PixelPoint};
+
+    #[test]
+    fn marks_are_numbered_above_their_objects() {
+        let pick = BinaryMask::rect(
+            320,
+            240,
+            BBox {
+                x0: 40,
+                y0: 40,
+                x1: 60,
+                y1: 60,
+            },
+        );
+        let mask = GoalMask::compose(&pick, PixelPoint::new(200.0, 120.0)).unwrap();
+        let rgb = RgbImage::from_pixel(320, 240, Rgb([90, 90, 90]));
+        let mark = crate::traits::Mark {
+            number: 7,
+            object_id: "cube_7".into(),
+            name: "7 cube".into(),
+            at: PixelPoint::new(100.0, 100.0),
+        };
+        let plain = review_picture(&mask, &rgb, "s1").unwrap();
+        let marked = review_picture_marked(&mask, &rgb, "s1", &[mark]).unwrap();
+        let white = |p: &RgbImage, ys: std::ops::Range<u32>| {
+            ys.flat_map(|y| (250..350).map(move |x| (x, y)))
+                .filter(|&(x, y)| p.get_pixel(x, y).0 == [255, 255, 255])
+                .count()
+        };
+        // A white numeral on its tab just above (100, 100) × 3, none in the plain picture.
+        assert!(white(&marked, 240..300) > 20);
+        assert_eq!(white(&plain, 240..300), 0);
+    }
 
     #[test]
     fn the_picture_is_scaled_for_a_screen_and_has_its_legend() {

@@ -619,6 +619,22 @@ pub struct Proposal {
     pub attempt: u32,
     /// Review round within the attempt (1 for the first).
     pub round: u32,
+    /// The objects memory knows on the table, numbered from 1 where they were last seen, so a
+    /// person can answer "the object to pick is number 3" instead of with pixels.
+    pub marks: Vec<Mark>,
+}
+
+/// A numbered object on a review picture.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mark {
+    /// Its number on the picture (from 1).
+    pub number: usize,
+    /// The object's id in memory.
+    pub object_id: crate::workflow::ObjectId,
+    /// Its name ("6 cube").
+    pub name: String,
+    /// Where it was last seen (its region's centroid), camera pixels.
+    pub at: PixelPoint,
 }
 
 /// A human's correction of a proposed mask.

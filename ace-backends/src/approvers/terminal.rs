@@ -3,7 +3,9 @@
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
 
-use ace_core::{Approver, BackendInfo, Correction, Error, PixelPoint, Proposal, Result, Verdict};
+use ace_core::{
+    Approver, BackendInfo, Correction, Error, Mark, PixelPoint, Proposal, Result, Verdict,
+};
 use async_trait::async_trait;
 use serde::Deserialize;
 
@@ -50,14 +52,27 @@ impl TerminalApprover {
     }
 }
 
-const HELP: &str = "answer: a = approve | r <why> = reject | p <x> <y> = pick is at pixel | l <x> <y> = place at pixel | x <x> <y> = not the object at pixel | q <why> = abort";
+const HELP: &str = "answer: a = approve | r <why> = reject | p <n> or p <x> <y> = pick object n (its number on the picture) or at pixel | l <x> <y> = place at pixel | x <n> or x <x> <y> = not that object | q <why> = abort";
 
-/// Parses one answer line; `Err` carries what to tell the person.
-pub fn parse_answer(line: &str) -> std::result::Result<Verdict, String> {
+/// Parses one answer line; `marks` are the picture's numbered objects (`p 3`). `Err` carries
+/// what to tell the person.
+pub fn parse_answer(line: &str, marks: &[Mark]) -> std::result::Result<Verdict, String> {
     let line = line.trim();
     let (head, rest) = line.split_once(char::is_whitespace).unwrap_or((line, ""));
     let rest = rest.trim();
     let point = |rest: &str| -> std::result::Result<PixelPoint, String> {
+        if let Ok(n) = rest.parse::<usize>() {
+            return marks
+                .iter()
+                .find(|m| m.number == n)
+                .map(|m| m.at)
+                .ok_or_else(|| {
+                    format!(
+                        "there is no object {n} on the picture (1 to {})",
+                        marks.len()
+                    )
+                });
+        }
         let v: Vec<f32> = rest
             .split(|c: char| c.is_whitespace() || c == ',')
             .filter(|s| !s.is_empty())
@@ -68,7 +83,7 @@ pub fn parse_answer(line: &str) -> std::result::Result<Verdict, String> {
             .collect::<std::result::Result<_, _>>()?;
         match v.as_slice() {
             [x, y] if *x >= 0.0 && *y >= 0.0 => Ok(PixelPoint::new(*x, *y)),
-            _ => Err("give two pixel coordinates: x y".into()),
+            _ => Err("give an object's number or two pixel coordinates: x y".into()),
         }
     };
     match head.to_lowercase().as_str() {
@@ -131,7 +146,7 @@ impl Approver for TerminalApprover {
             p.round,
             p.step.describe()
         );
-        ace_core::picture::review_picture(&p.mask, &p.frame.rgb, &caption)?
+        ace_core::picture::review_picture_marked(&p.mask, &p.frame.rgb, &caption, &p.marks)?
             .save(&path)
             .map_err(|e| {
                 Error::backend(format!("cannot write {}", path.display())).with_source(e)
@@ -150,6 +165,19 @@ impl Approver for TerminalApprover {
             path.display()
         );
         let messages = self.messages.clone();
+        let marks = p.marks.clone();
+        let listed: Vec<String> = marks
+            .iter()
+            .map(|m| format!("{} {}", m.number, m.name))
+            .collect();
+        let header = if listed.is_empty() {
+            header
+        } else {
+            header.replace(
+                &format!("\n{HELP}"),
+                &format!("\n  numbered on the picture: {}\n{HELP}", listed.join(", ")),
+            )
+        };
         let header = if messages.is_some() {
             header.replace(
                 "\n> ",
@@ -185,7 +213,7 @@ impl Approver for TerminalApprover {
                         );
                         let _ = out.flush();
                     }
-                    Ok(_) => match parse_answer(&line) {
+                    Ok(_) => match parse_answer(&line, &marks) {
                         Ok(v) => return Ok(v),
                         Err(msg) => {
                             let _ = write!(out, "{msg}\n> ");
@@ -209,35 +237,54 @@ mod tests {
 
     #[test]
     fn answers() {
-        assert!(matches!(parse_answer("a"), Ok(Verdict::Approve)));
+        assert!(matches!(parse_answer("a", &[]), Ok(Verdict::Approve)));
         assert!(
-            matches!(parse_answer("r use the 5"), Ok(Verdict::Reject { feedback }) if feedback == "use the 5")
+            matches!(parse_answer("r use the 5", &[]), Ok(Verdict::Reject { feedback }) if feedback == "use the 5")
         );
-        assert!(parse_answer("r").is_err());
+        assert!(parse_answer("r", &[]).is_err());
         assert!(matches!(
-            parse_answer("p 10 20"),
+            parse_answer("p 10 20", &[]),
             Ok(Verdict::Correct(Correction::Points {
                 pick: Some(_),
                 place: None
             }))
         ));
         assert!(matches!(
-            parse_answer("l 10,20"),
+            parse_answer("l 10,20", &[]),
             Ok(Verdict::Correct(Correction::Points {
                 pick: None,
                 place: Some(_)
             }))
         ));
         assert!(
-            parse_answer("p ten 20")
+            parse_answer("p ten 20", &[])
                 .unwrap_err()
                 .contains("not a number")
         );
         assert!(matches!(
-            parse_answer("x 5 6"),
+            parse_answer("x 5 6", &[]),
             Ok(Verdict::Correct(Correction::Exclude { points })) if points.len() == 1
         ));
-        assert!(matches!(parse_answer("q"), Ok(Verdict::Abort { .. })));
-        assert!(parse_answer("maybe").unwrap_err().contains("not an answer"));
+        let marks = [Mark {
+            number: 3,
+            object_id: "cube_6".into(),
+            name: "6 cube".into(),
+            at: PixelPoint::new(40.0, 50.0),
+        }];
+        assert!(matches!(
+            parse_answer("p 3", &marks),
+            Ok(Verdict::Correct(Correction::Points { pick: Some(p), place: None })) if p == PixelPoint::new(40.0, 50.0)
+        ));
+        assert!(
+            parse_answer("p 4", &marks)
+                .unwrap_err()
+                .contains("no object 4")
+        );
+        assert!(matches!(parse_answer("q", &[]), Ok(Verdict::Abort { .. })));
+        assert!(
+            parse_answer("maybe", &[])
+                .unwrap_err()
+                .contains("not an answer")
+        );
     }
 }

@@ -10,8 +10,9 @@ use super::{Run, spawn_child};
 use crate::error::{Error, ErrorKind, Result};
 use crate::frame::Frame;
 use crate::mask::{BinaryMask, GoalMask, PixelPoint, Provenance};
+use crate::memory::ObjectKind;
 use crate::memory::Record;
-use crate::traits::{Correction, GroundQuery, Proposal, TargetKind, Verdict};
+use crate::traits::{Correction, GroundQuery, Mark, Proposal, TargetKind, Verdict};
 use crate::workflow::{ObjectId, SubGoal};
 
 impl Run {
@@ -37,6 +38,7 @@ impl Run {
                 frame: frame.clone(),
                 attempt,
                 round,
+                marks: self.marks(),
             };
             let approver = self.parts.approver.clone();
             let child = spawn_child(async move { approver.review(&proposal).await });
@@ -225,6 +227,23 @@ impl Run {
             "no agreement on the mask after {} review rounds",
             self.parts.config.max_review_rounds
         )))
+    }
+
+    /// The objects memory has seen, numbered in id order, for the review picture.
+    fn marks(&self) -> Vec<Mark> {
+        self.mem
+            .objects
+            .values()
+            .filter(|o| o.kind == ObjectKind::Object)
+            .filter_map(|o| o.position.map(|at| (o, at)))
+            .enumerate()
+            .map(|(i, (o, at))| Mark {
+                number: i + 1,
+                object_id: o.id.clone(),
+                name: o.name.clone(),
+                at,
+            })
+            .collect()
     }
 
     /// After a correction chose object `chosen` (its grounder label `label`): when that is
