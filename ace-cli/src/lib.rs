@@ -75,10 +75,39 @@ pub fn run_with(register: impl FnOnce(&mut Registry)) -> ExitCode {
     match rt.block_on(cli::dispatch(cli, registry)) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", sentence(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// An error chain as one sentence for a person: each cause once, ace's own errors by their
+/// message and context (their kind is for programs, their source is the next cause), and a
+/// cause already said by the one before it (an OS error a message quoted) left out.
+fn sentence(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = match cause.downcast_ref::<ace_core::Error>() {
+            Some(ace) => {
+                let mut t = ace.message().to_string();
+                let ctx: Vec<String> = ace
+                    .context()
+                    .iter()
+                    .map(|(k, v)| format!("{k}: {v}"))
+                    .collect();
+                if !ctx.is_empty() {
+                    t.push_str(&format!(" ({})", ctx.join(", ")));
+                }
+                t
+            }
+            None => cause.to_string(),
+        };
+        let said = parts.last().is_some_and(|p: &String| p.contains(&text));
+        if !text.is_empty() && !said {
+            parts.push(text);
+        }
+    }
+    parts.join(": ")
 }
 
 fn init_tracing(verbose: u8) {
@@ -99,4 +128,24 @@ fn init_tracing(verbose: u8) {
         .with_writer(std::io::stderr)
         .with_ansi(colour)
         .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_error_is_one_sentence_with_the_os_error_said_once() {
+        let io = std::io::Error::new(
+            std::io::ErrorKind::PermissionDenied,
+            "Permission denied (os error 13)",
+        );
+        let ace = ace_core::Error::backend("cannot create runs/x").with_source(io);
+        let e = anyhow::Error::new(ace).context("cannot start the task");
+        let s = super::sentence(&e);
+        assert_eq!(
+            s,
+            "cannot start the task: cannot create runs/x: Permission denied (os error 13)"
+        );
+        assert_eq!(s.matches("os error 13").count(), 1);
+        assert!(!s.contains("backend"), "the kind is for programs: {s}");
+    }
 }
