@@ -133,6 +133,8 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
             artifacts: Vec::new(),
         });
         follower = Some(c.follow(engine.subscribe(), engine.store(), task.clone()));
+        // The executing step live, about three pictures a second.
+        let _ = c.follow_view(engine.watch_view(), std::time::Duration::from_millis(300));
     }
     // A spinner says the run is alive while a step executes; lines go above it. Without a
     // terminal (pipes, CI) plain lines only. `--json -` keeps stdout for the JSON alone.

@@ -523,6 +523,12 @@ fn a_wrong_mask_is_corrected_by_a_click_and_the_stop_button_stops_the_arm() {
         120,
         "return [...document.querySelectorAll(\"#log li[data-event='step-started']\")].length >= 2 && document.getElementById('log').lastElementChild.dataset.event === 'chunk-executed'",
     );
+    // The executing step live: the latest frame with the tracked mask.
+    s.wait_for(
+        "the live view",
+        60,
+        "const v = document.getElementById('view'); return v.src.includes('/api/live.png') && v.complete && v.naturalWidth > 0",
+    );
     s.screenshot(&shots().join("7-executing.png"));
     // Pause: the engine says it holds, and no chunk runs while it does; then it goes on.
     s.click("#pause");

@@ -113,6 +113,12 @@ function fold(n) {
         }
         break;
       }
+      case "live":
+        // The executing step, live: the latest frame with the tracked mask.
+        if (!s.pending) {
+          s.picture = { src: api(`/api/live.png?n=${m.n}`), caption: `${m.step_id}: executing${m.tracked ? "" : " (tracker lost the object)"}`, live: true };
+        }
+        break;
       case "closed": s.closed = m.reason; break;
     }
   }

@@ -75,6 +75,16 @@ pub enum Push {
         /// Whether it is paused now.
         paused: bool,
     },
+    /// A new live picture of the executing step is at `/api/live.png` (the latest frame with
+    /// the tracked mask), at most a few per second.
+    Live {
+        /// The step.
+        step_id: String,
+        /// Increases with every picture (the page's cache key).
+        n: u64,
+        /// Whether the tracker had the object on that frame.
+        tracked: bool,
+    },
     /// The run is over: nothing more will come.
     Closed {
         /// Why.
@@ -141,6 +151,7 @@ pub(crate) struct Pending {
 
 struct State {
     log: Vec<Arc<Message>>,
+    live_png: Option<Arc<Vec<u8>>>,
     reviews: BTreeMap<u64, Pending>,
     closed: bool,
 }
@@ -199,6 +210,7 @@ impl Console {
                 token: random_token(),
                 state: Mutex::new(State {
                     log: Vec::new(),
+                    live_png: None,
                     reviews: BTreeMap::new(),
                     closed: false,
                 }),
@@ -317,6 +329,48 @@ impl Console {
             "mask" => Some(r.mask_png.clone()),
             _ => None,
         }
+    }
+
+    /// The latest live picture, if any.
+    pub(crate) fn live_picture(&self) -> Option<Arc<Vec<u8>>> {
+        self.lock().live_png.clone()
+    }
+
+    /// Shows the executing step live: at most every `every`, the newest frame from `rx` with
+    /// its tracked mask becomes `/api/live.png` and the page hears of it. Ends with the engine.
+    pub fn follow_view(
+        &self,
+        mut rx: tokio::sync::watch::Receiver<Option<ace_core::LiveView>>,
+        every: std::time::Duration,
+    ) -> tokio::task::JoinHandle<()> {
+        let console = self.clone();
+        tokio::spawn(async move {
+            let mut n = 0u64;
+            while rx.changed().await.is_ok() {
+                let Some(view) = rx.borrow_and_update().clone() else {
+                    continue;
+                };
+                let picture = tokio::task::spawn_blocking(move || {
+                    let overlay = view.mask.overlay(&view.frame.rgb).ok()?;
+                    let mut png = Vec::new();
+                    image::DynamicImage::from(overlay)
+                        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                        .ok()?;
+                    Some((png, view.step_id, view.tracked))
+                })
+                .await;
+                if let Ok(Some((png, step_id, tracked))) = picture {
+                    n += 1;
+                    console.lock().live_png = Some(Arc::new(png));
+                    console.push(Push::Live {
+                        step_id,
+                        n,
+                        tracked,
+                    });
+                }
+                tokio::time::sleep(every).await;
+            }
+        })
     }
 
     /// The camera size of a review.

@@ -168,6 +168,7 @@ fn router(console: Console) -> Router {
         .route("/api/stream", get(stream_messages))
         .route("/api/messages", get(all_messages))
         .route("/api/review/{id}/{picture}", get(review_picture))
+        .route("/api/live.png", get(live_picture))
         .route("/api/review/{id}", post(answer))
         .route("/api/say", post(say))
         .route("/api/pause", post(pause))
@@ -258,6 +259,17 @@ async fn review_picture(
         )
             .into_response(),
         None => (StatusCode::NOT_FOUND, "no such picture\n").into_response(),
+    }
+}
+
+async fn live_picture(State(app): State<App>) -> Response {
+    match app.console.live_picture() {
+        Some(bytes) => (
+            [(header::CONTENT_TYPE, "image/png")],
+            bytes.as_ref().clone(),
+        )
+            .into_response(),
+        None => (StatusCode::NOT_FOUND, "nothing executes yet\n").into_response(),
     }
 }
 

@@ -48,7 +48,7 @@ pub mod rt {
 }
 
 pub use config::{EngineConfig, Secret, Slot, SlotConfig, StackConfig, SyncMode};
-pub use engine::{Engine, EngineHandle, Event, EventKind, RunSummary};
+pub use engine::{Engine, EngineHandle, Event, EventKind, LiveView, RunSummary};
 pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Recovery, Result};
 pub use frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
 pub use joints::{ActionChunk, JointCommand, JointLimits, JointState};

@@ -140,10 +140,19 @@ impl Control {
                             Track::Lost => {
                                 lost += 1;
                                 tracked = false;
-                                if lost >= cfg.lost_frames {
-                                    return Ok(Executed { ticks, lost: true });
-                                }
                             }
+                        }
+                        // Only watchers pay for the view (no receiver: nothing is cloned).
+                        if parts.view.receiver_count() > 0 {
+                            parts.view.send_replace(Some(super::LiveView {
+                                step_id: step_id.clone(),
+                                frame: frame.clone(),
+                                mask: mask.clone(),
+                                tracked,
+                            }));
+                        }
+                        if lost >= cfg.lost_frames {
+                            return Ok(Executed { ticks, lost: true });
                         }
                     }
                     if ticks >= cfg.max_ticks {

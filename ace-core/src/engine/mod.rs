@@ -130,6 +130,22 @@ struct Parts {
     config: EngineConfig,
     /// Whether the arm is paused (see [`EngineHandle::pause`]).
     pause: Arc<tokio::sync::watch::Sender<bool>>,
+    /// The latest frame and tracked mask during execution (see [`Engine::watch_view`]).
+    view: tokio::sync::watch::Sender<Option<LiveView>>,
+}
+
+/// What the camera shows during execution: the latest frame and the goal mask as the tracker
+/// has it on that frame.
+#[derive(Debug, Clone)]
+pub struct LiveView {
+    /// The step being executed.
+    pub step_id: String,
+    /// The frame.
+    pub frame: Arc<crate::frame::Frame>,
+    /// The tracked goal mask on it (the last one the tracker gave when it lost the object).
+    pub mask: crate::mask::GoalMask,
+    /// Whether the tracker had the object on this frame.
+    pub tracked: bool,
 }
 
 /// The closed-loop engine over one stack.
@@ -177,6 +193,7 @@ impl Engine {
                 arm_info,
                 config: stack.engine,
                 pause: Arc::new(tokio::sync::watch::Sender::new(false)),
+                view: tokio::sync::watch::Sender::new(None),
             }),
             camera_tracker: Some((stack.camera, stack.tracker)),
             events,
@@ -208,6 +225,13 @@ impl Engine {
     /// Subscribes to the engine's events (subscribe before `run` to see them all).
     pub fn subscribe(&self) -> broadcast::Receiver<Event> {
         self.events.subscribe()
+    }
+
+    /// The latest frame and tracked mask while a step executes, for a live view (`None`
+    /// before the first execution). Updated on every frame the control loop sees; a watcher
+    /// that reads less often just gets the newest.
+    pub fn watch_view(&self) -> tokio::sync::watch::Receiver<Option<LiveView>> {
+        self.parts.view.subscribe()
     }
 
     /// The memory store (to read the journal after a run).
