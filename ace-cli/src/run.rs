@@ -121,6 +121,7 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
         .map(|d| crate::events::record(engine.subscribe(), d.join(ace_console::EVENTS_FILE)));
     let mut served = None;
     let mut follower = None;
+    let mut viewer = None;
     if let (Some(c), Some(opts)) = (&console, console_opts) {
         served = Some(crate::console::serve(c, opts, json_stdout).await?);
         c.attach(handle.clone());
@@ -134,7 +135,7 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
         });
         follower = Some(c.follow(engine.subscribe(), engine.store(), task.clone()));
         // The executing step live, about three pictures a second.
-        let _ = c.follow_view(engine.watch_view(), std::time::Duration::from_millis(300));
+        viewer = Some(c.follow_view(engine.watch_view(), std::time::Duration::from_millis(300)));
     }
     // A spinner says the run is alive while a step executes; lines go above it. Without a
     // terminal (pipes, CI) plain lines only. `--json -` keeps stdout for the JSON alone.
@@ -191,6 +192,10 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
     // The page sees the run's end before the server goes.
     if let Some(f) = follower {
         let _ = f.await;
+    }
+    if let Some(v) = viewer {
+        // Its engine is gone, so it has ended or is about to.
+        v.abort();
     }
     if let Some(s) = served {
         tokio::time::sleep(std::time::Duration::from_millis(300)).await;
