@@ -39,6 +39,16 @@ enum Command {
     },
     /// Run the paper's evaluation protocol in simulation.
     Bench(crate::bench::BenchArgs),
+    /// Compare bench runs on one HTML page: each run's `--json` file a row and a bar beside
+    /// the paper's, with failures by stage and every trial.
+    Report {
+        /// Directory for index.html and its charts.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// `ace bench --json` files (one task).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
     /// Score the configured grounder against the simulator's segmentation on seeded random
     /// scenes (mask IoU, identity accuracy, calibration).
     #[cfg(feature = "sim")]
@@ -101,7 +111,9 @@ impl Command {
             #[cfg(feature = "sim")]
             Command::Eval(args) => Some(&args.config),
             Command::Check { config } | Command::Render { config, .. } => Some(config),
-            Command::Kinds | Command::Plugins(_) | Command::Ui { .. } => None,
+            Command::Kinds | Command::Plugins(_) | Command::Ui { .. } | Command::Report { .. } => {
+                None
+            }
             #[cfg(feature = "so101")]
             Command::Arm(_) => None,
             #[cfg(not(feature = "so101"))]
@@ -228,6 +240,7 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
             crate::run::run(args, registry).await
         }
         Command::Ui { run_dir, serve } => crate::console::look_back(&run_dir, &serve).await,
+        Command::Report { out, runs } => crate::bench::report_from_files(&out, &runs),
         Command::Bench(mut args) => {
             args.quiet = quiet;
             crate::bench::bench(args, registry).await

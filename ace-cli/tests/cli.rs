@@ -705,11 +705,11 @@ fn bench_report_writes_a_page_with_the_papers_rows_charts_and_each_trials_overla
         "this run",
         "sr.svg",
         "ga.svg",
-        "failures.svg",
+        "failures-1.svg",
     ] {
         assert!(html.contains(want), "{want}");
     }
-    for chart in ["sr.svg", "ga.svg", "failures.svg"] {
+    for chart in ["sr.svg", "ga.svg", "failures-1.svg"] {
         let svg = std::fs::read_to_string(report.join(chart)).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("<rect"), "{chart}");
     }
@@ -742,4 +742,36 @@ fn bench_report_writes_a_page_with_the_papers_rows_charts_and_each_trials_overla
         .unwrap();
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("not empty"));
+    // `ace report` puts two runs on one page: each a row and a bar beside the paper's.
+    let compare = dir.path().join("compare");
+    let out = ace()
+        .args(["report", "--out"])
+        .arg(&compare)
+        .arg(report.join("bench.json"))
+        .arg(report.join("bench.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let html = std::fs::read_to_string(compare.join("index.html")).unwrap();
+    assert!(html.contains("run 1: configs/sim-formula.toml") && html.contains("run 2:"));
+    assert!(compare.join("failures-2.svg").is_file());
+    let svg = std::fs::read_to_string(compare.join("sr.svg")).unwrap();
+    assert_eq!(
+        svg.matches("run 1").count() + svg.matches("run 2").count(),
+        2,
+        "two run bars labelled"
+    );
+    // Not a bench file: a clear error.
+    let bad = ace()
+        .args(["report", "--out"])
+        .arg(&compare)
+        .arg(report.join("sr.svg"))
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("is not the JSON of `ace bench --json`"));
 }

@@ -167,10 +167,13 @@ fn the_readme_commands_that_run_here_in_seconds_succeed_as_written() {
         let head: Vec<&str> = w.iter().take(2).map(String::as_str).collect();
         let flag = |f: &str| w.iter().any(|x| x == f);
         let out = match head.as_slice() {
-            // Long or needing what is not here: the bench (its smoke test is in cli.rs), the
+            // Long or needing what is not here: the bench and its report (their tests are in
+            // cli.rs), the
             // evaluation over 200 scenes (tests/sim_pixels.rs), a real arm, a browser (the
             // console's tests), a plugin library.
-            ["bench", ..] | ["eval", ..] | ["arm", ..] | ["plugins", ..] => continue,
+            ["bench", ..] | ["report", ..] | ["eval", ..] | ["arm", ..] | ["plugins", ..] => {
+                continue;
+            }
             ["run", ..] if flag("--ui") => continue,
             ["ui", ..] => continue,
             ["run", ..] if flag("--resume") => {

@@ -183,9 +183,10 @@ fn failures(path: &Path, a: &Aggregate) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The pictures a trial's run directory kept, relative to the report directory.
-fn overlays(dir: &Path, index: usize) -> Vec<String> {
-    let rel = format!("trials/bench-{index}/overlays");
+/// The pictures a trial's run directory kept, relative to the report directory `dir`
+/// (`trials` is where the trials' run directories are, relative to it).
+fn overlays(dir: &Path, trials: &Path, index: usize) -> Vec<String> {
+    let rel = format!("{}/bench-{index}/overlays", trials.display());
     let mut out: Vec<String> = std::fs::read_dir(dir.join(&rel))
         .map(|entries| {
             entries
@@ -200,30 +201,48 @@ fn overlays(dir: &Path, index: usize) -> Vec<String> {
     out
 }
 
-/// Writes `index.html`, its charts and `bench.json` into `dir`.
-pub fn write(
-    dir: &Path,
-    task: Task,
-    setting: &str,
-    a: &Aggregate,
-    records: &[TrialRecord],
-    json: &serde_json::Value,
-) -> anyhow::Result<()> {
+/// One bench run on the page.
+pub struct Run<'a> {
+    /// Its setting in words (approval, noise, stack file).
+    pub setting: String,
+    /// Its aggregate.
+    pub aggregate: &'a Aggregate,
+    /// Its trials.
+    pub records: &'a [TrialRecord],
+    /// Where its trials' run directories are (`trials/bench-<i>/overlays`), relative to the
+    /// report, when it kept them.
+    pub trials: Option<&'a Path>,
+}
+
+/// Writes `index.html` and its charts into `dir`: the paper's rows, then one row (and bar) per
+/// run, failures by stage per run, and every run's trials.
+pub fn write(dir: &Path, task: Task, runs: &[Run]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let this = Row {
-        name: format!("this run: {setting}"),
-        fgs: a.mean_fgs,
-        sr: a.success_rate,
-        ga: a.grounding_accuracy,
-    };
     let mut rows = paper_rows(task);
-    rows.push(this);
+    let ours = rows.len();
+    for (i, r) in runs.iter().enumerate() {
+        rows.push(Row {
+            name: if runs.len() == 1 {
+                format!("this run: {}", r.setting)
+            } else {
+                format!("run {}: {}", i + 1, r.setting)
+            },
+            fgs: r.aggregate.mean_fgs,
+            sr: r.aggregate.success_rate,
+            ga: r.aggregate.grounding_accuracy,
+        });
+    }
     // Short names under the bars; the table says them in full.
-    let short = ["paper, w/o verification", "paper, full", "this run"];
+    let short = |i: usize| match i {
+        0 => "paper, w/o verification".to_string(),
+        1 => "paper, full".to_string(),
+        _ if runs.len() == 1 => "this run".to_string(),
+        _ => format!("run {}", i - ours + 1),
+    };
     let series = |f: fn(&Row) -> (f64, f64, f64)| -> Vec<(String, (f64, f64, f64))> {
         rows.iter()
-            .zip(short)
-            .map(|(r, n)| (n.to_string(), f(r)))
+            .enumerate()
+            .map(|(i, r)| (short(i), f(r)))
             .collect()
     };
     bars(
@@ -238,8 +257,10 @@ pub fn write(
         &series(|r| r.ga),
     )
     .context("drawing ga.svg")?;
-    failures(&dir.join("failures.svg"), a).context("drawing failures.svg")?;
-    std::fs::write(dir.join("bench.json"), serde_json::to_string_pretty(json)?)?;
+    for (i, r) in runs.iter().enumerate() {
+        let name = format!("failures-{}.svg", i + 1);
+        failures(&dir.join(&name), r.aggregate).with_context(|| format!("drawing {name}"))?;
+    }
 
     let mut h = String::new();
     let task_name = match task {
@@ -255,27 +276,25 @@ pub fn write(
          .charts img{{width:48%;min-width:420px}}.shots img{{width:200px;margin:2px;border:1px solid #ddd}}</style></head><body>\
          <h1>ace bench — {task_name}</h1>"
     );
-    let _ = write!(
-        h,
-        "<p>{} trials, setting <b>{}</b>. Success and grounding are judged against the simulator's ground truth; \
-         intervals are Wilson 95 %. The paper's rows are its own 10 physical trials per task (Tables 1 and 2b).</p>",
-        a.n,
-        escape(setting)
+    h.push_str(
+        "<p>Success and grounding are judged against the simulator's ground truth; intervals are Wilson 95 %. \
+         The paper's rows are its own 10 physical trials per task (Tables 1 and 2b).</p>",
     );
-    h.push_str("<table><tr><th>Method</th>");
+    h.push_str("<table><tr><th>Method</th><th>trials</th>");
     if task == Task::Formula {
         h.push_str("<th>avg. FGS (max 20)</th>");
     }
     h.push_str("<th>SR (%) [95% CI]</th><th>GA (%) [95% CI]</th></tr>");
     for (i, r) in rows.iter().enumerate() {
+        let n = if i < ours {
+            10
+        } else {
+            runs[i - ours].aggregate.n
+        };
         let _ = write!(
             h,
-            "<tr{}><td>{}</td>",
-            if i + 1 == rows.len() {
-                " class=\"this\""
-            } else {
-                ""
-            },
+            "<tr{}><td>{}</td><td>{n}</td>",
+            if i >= ours { " class=\"this\"" } else { "" },
             escape(&r.name)
         );
         if task == Task::Formula {
@@ -284,50 +303,69 @@ pub fn write(
         let _ = write!(h, "<td>{}</td><td>{}</td></tr>", pct(r.sr), pct(r.ga));
     }
     h.push_str("</table>");
-    h.push_str("<div class=\"charts\"><img src=\"sr.svg\" alt=\"success rate\"><img src=\"ga.svg\" alt=\"grounding accuracy\"><img src=\"failures.svg\" alt=\"failures by stage\"></div>");
-    let v = &a.verifier;
-    let _ = write!(
-        h,
-        "<h2>Secondary</h2><ul><li>step grounding accuracy {:.1} %</li><li>reviews per step {:.2}</li>\
-         <li>replanning rate {:.0} %</li><li>retries per episode {:.2}</li><li>wall {:.1} s per episode</li>\
-         <li>the engine's verdict against the truth: {} true successes, {} false successes, {} missed, {} true failures</li></ul>",
-        a.step_grounding_accuracy * 100.0,
-        a.approvals_per_step,
-        a.replanning_rate * 100.0,
-        a.retries_per_episode,
-        a.wall_s_per_episode,
-        v.true_successes,
-        v.false_successes,
-        v.missed_successes,
-        v.true_failures
-    );
-    h.push_str("<h2>Trials</h2><table><tr><th>#</th><th>seed</th><th>instruction</th><th>result</th><th>FGS</th><th>GA</th><th>failed at</th><th>overlays</th></tr>");
-    for t in records {
-        let shots: String = overlays(dir, t.index)
-            .iter()
-            .map(|p| format!("<a href=\"{p}\"><img src=\"{p}\" alt=\"{p}\" loading=\"lazy\"></a>"))
-            .collect();
+    h.push_str("<div class=\"charts\"><img src=\"sr.svg\" alt=\"success rate\"><img src=\"ga.svg\" alt=\"grounding accuracy\">");
+    for i in 0..runs.len() {
         let _ = write!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"{}\">{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"shots\">{}</td></tr>",
-            t.index,
-            t.episode.seed,
-            escape(&t.episode.instruction),
-            if t.success { "ok" } else { "fail" },
-            if t.success { "success" } else { "failure" },
-            t.fgs.map(|f| f.total.to_string()).unwrap_or_default(),
-            if t.grounding_ok { "ok" } else { "miss" },
-            t.cause
-                .map(|c| format!("{c:?}").to_lowercase())
-                .unwrap_or_default(),
-            if shots.is_empty() {
-                "—".to_string()
-            } else {
-                shots
-            }
+            "<img src=\"failures-{}.svg\" alt=\"failures by stage, {}\">",
+            i + 1,
+            escape(&short(ours + i))
         );
     }
-    h.push_str("</table></body></html>\n");
+    h.push_str("</div>");
+    for (i, r) in runs.iter().enumerate() {
+        let a = r.aggregate;
+        let v = &a.verifier;
+        let _ = write!(
+            h,
+            "<h2>{}</h2><ul><li>step grounding accuracy {:.1} %</li><li>reviews per step {:.2}</li>\
+             <li>replanning rate {:.0} %</li><li>retries per episode {:.2}</li><li>wall {:.1} s per episode</li>\
+             <li>the engine's verdict against the truth: {} true successes, {} false successes, {} missed, {} true failures</li></ul>",
+            escape(&rows[ours + i].name),
+            a.step_grounding_accuracy * 100.0,
+            a.approvals_per_step,
+            a.replanning_rate * 100.0,
+            a.retries_per_episode,
+            a.wall_s_per_episode,
+            v.true_successes,
+            v.false_successes,
+            v.missed_successes,
+            v.true_failures
+        );
+        h.push_str("<table><tr><th>#</th><th>seed</th><th>instruction</th><th>result</th><th>FGS</th><th>GA</th><th>failed at</th><th>overlays</th></tr>");
+        for t in r.records {
+            let shots: String = r
+                .trials
+                .map(|d| overlays(dir, d, t.index))
+                .unwrap_or_default()
+                .iter()
+                .map(|p| {
+                    format!("<a href=\"{p}\"><img src=\"{p}\" alt=\"{p}\" loading=\"lazy\"></a>")
+                })
+                .collect();
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"{}\">{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"shots\">{}</td></tr>",
+                t.index,
+                t.episode.seed,
+                escape(&t.episode.instruction),
+                if t.success { "ok" } else { "fail" },
+                if t.success { "success" } else { "failure" },
+                t.fgs.map(|f| f.total.to_string()).unwrap_or_default(),
+                if t.grounding_ok { "ok" } else { "miss" },
+                t.cause
+                    .map(|c| format!("{c:?}").to_lowercase())
+                    .unwrap_or_default(),
+                if shots.is_empty() {
+                    "—".to_string()
+                } else {
+                    shots
+                }
+            );
+        }
+        h.push_str("</table>");
+    }
+    h.push_str("</body></html>\n");
     std::fs::write(dir.join("index.html"), h)
         .with_context(|| format!("cannot write {}", dir.join("index.html").display()))?;
     Ok(())

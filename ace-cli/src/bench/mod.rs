@@ -243,7 +243,18 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
     });
     if let Some(dir) = &args.report {
         let setting = format!("approval {approval}, grounder noise {noise}");
-        html::write(dir, args.task, &setting, &agg, &records, &json)?;
+        html::write(
+            dir,
+            args.task,
+            &[html::Run {
+                setting,
+                aggregate: &agg,
+                records: &records,
+                trials: Some(std::path::Path::new("trials")),
+            }],
+        )?;
+        std::fs::write(dir.join("bench.json"), serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("cannot write {}", dir.join("bench.json").display()))?;
         let line = format!("report: {}", dir.join("index.html").display());
         if json_to_stdout {
             eprintln!("{line}");
@@ -261,6 +272,73 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
             println!("records: {}", path.display());
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `ace report`: one page comparing bench runs from their `--json` files (each run a row and a
+/// bar beside the paper's), written into `out`.
+pub(crate) fn report_from_files(
+    out: &std::path::Path,
+    files: &[PathBuf],
+) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        !files.is_empty(),
+        "give at least one `ace bench --json` file"
+    );
+    #[derive(serde::Deserialize)]
+    struct Saved {
+        task: Task,
+        approval: String,
+        noise: String,
+        config: PathBuf,
+        records: Vec<TrialRecord>,
+    }
+    let mut saved = Vec::new();
+    for f in files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
+        let s: Saved = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not the JSON of `ace bench --json`", f.display()))?;
+        saved.push((f, s));
+    }
+    let task = saved[0].1.task;
+    if let Some((f, s)) = saved.iter().find(|(_, s)| s.task != task) {
+        anyhow::bail!(
+            "{} is a {:?} run and {} a {task:?} run: a page compares runs of one task",
+            f.display(),
+            s.task,
+            saved[0].0.display()
+        );
+    }
+    let aggregates: Vec<report::Aggregate> = saved
+        .iter()
+        .map(|(_, s)| report::aggregate(task, &s.records))
+        .collect();
+    // A run saved by `--report DIR` (DIR/bench.json beside DIR/trials) into that same DIR shows
+    // its overlays.
+    let same_dir = |f: &PathBuf| {
+        f.parent()
+            .and_then(|p| p.canonicalize().ok())
+            .zip(out.canonicalize().ok())
+            .is_some_and(|(a, b)| a == b)
+    };
+    let runs: Vec<html::Run> = saved
+        .iter()
+        .zip(&aggregates)
+        .map(|((f, s), a)| html::Run {
+            setting: format!(
+                "{}, approval {}, grounder noise {}",
+                s.config.display(),
+                s.approval,
+                s.noise
+            ),
+            aggregate: a,
+            records: &s.records,
+            trials: same_dir(f).then(|| std::path::Path::new("trials")),
+        })
+        .collect();
+    html::write(out, task, &runs)?;
+    println!("report: {}", out.join("index.html").display());
     Ok(ExitCode::SUCCESS)
 }
 
