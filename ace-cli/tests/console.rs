@@ -482,9 +482,18 @@ fn a_wrong_mask_is_corrected_by_a_click_and_the_stop_button_stops_the_arm() {
         (other.0 - right.0).abs() + (other.1 - right.1).abs() > 10.0,
         "the excluded cube is not proposed again: {other:?}"
     );
-    // …and a click on the 1 takes it back, the corrected place kept.
+    // …and its number on the picture (the 1 cube is object 1) takes it back, the corrected
+    // place kept.
+    let marks = s.js(
+        "return [...document.querySelectorAll('#marks .mark')].map(m => m.textContent + ' ' + m.title)",
+        json!([]),
+    );
+    assert!(
+        marks.as_array().unwrap().iter().any(|m| m == "1 1 cube"),
+        "{marks}"
+    );
     s.click("input[name='clickmode'][value='pick']");
-    click(right);
+    s.press("1");
     assert_eq!(review(&s, 5), 5);
     let now = ace.centroid(5, 127);
     assert!(

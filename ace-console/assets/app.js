@@ -231,6 +231,19 @@ function render() {
   }
   box.dataset.state = pending ? "waiting" : latest && latest.resolved ? "answered" : "none";
 
+  // The numbered objects over a waiting review's picture.
+  const marks = $("marks");
+  marks.replaceChildren();
+  if (pending && s.picture && s.picture.review === pending) {
+    for (const m of pending.marks || []) {
+      const d = el("div", "mark", String(m.number));
+      d.title = m.name;
+      d.style.left = (m.x / pending.width * 100) + "%";
+      d.style.top = (m.y / pending.height * 100) + "%";
+      marks.append(d);
+    }
+  }
+
   const mk = $("marker");
   if (marker && pending) {
     mk.hidden = false;
@@ -392,6 +405,17 @@ document.addEventListener("keydown", (ev) => {
   else if (ev.key === "p" || ev.key === "P") { clickMode = "pick"; document.querySelector('input[value="pick"]').checked = true; }
   else if (ev.key === "l" || ev.key === "L") { clickMode = "place"; document.querySelector('input[value="place"]').checked = true; }
   else if (ev.key === "n" || ev.key === "N") { clickMode = "not"; document.querySelector('input[value="not"]').checked = true; }
+  else if (/^[1-9]$/.test(ev.key)) {
+    // An object's number: it is the one to pick (or, in "not this object" mode, not it).
+    const id = currentReview();
+    const r = id != null && fold(msgs.length).reviews.get(id);
+    const m = r && (r.view.marks || []).find((x) => x.number === Number(ev.key));
+    if (!m) return;
+    const mode = clickMode === "not" ? "not" : "pick";
+    marker = { x: m.x, y: m.y };
+    note(`${mode === "not" ? "not" : "pick"} object ${m.number} (${m.name})…`);
+    answer({ verdict: "correct", [mode]: [m.x, m.y] });
+  }
 });
 
 // Painting: the mask at the camera's size, brushed with the pick value, the place value or 0.

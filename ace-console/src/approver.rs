@@ -85,6 +85,16 @@ impl Approver for WebApprover {
             height: p.frame.size().1,
             pick_area: p.mask.pick().area(),
             place_area: p.mask.place().area(),
+            marks: p
+                .marks
+                .iter()
+                .map(|m| crate::hub::MarkView {
+                    number: m.number,
+                    name: m.name.clone(),
+                    x: m.at.x,
+                    y: m.at.y,
+                })
+                .collect(),
         };
         let (_, rx) = self.console.open_review(view, pending);
         rx.await.map_err(|_| {

@@ -137,6 +137,21 @@ pub struct ReviewView {
     pub pick_area: usize,
     /// Place region pixels.
     pub place_area: usize,
+    /// The objects memory knows, numbered on the picture (keys 1–9 pick them).
+    pub marks: Vec<MarkView>,
+}
+
+/// A numbered object on the review picture.
+#[derive(Debug, Clone, Serialize)]
+pub struct MarkView {
+    /// Its number.
+    pub number: usize,
+    /// Its name.
+    pub name: String,
+    /// Where it was last seen, camera pixels.
+    pub x: f32,
+    /// Where it was last seen, camera pixels.
+    pub y: f32,
 }
 
 /// A review's pictures and, until someone answers, where the answer goes.
@@ -531,6 +546,7 @@ mod tests {
             height: 3,
             pick_area: 1,
             place_area: 1,
+            marks: Vec::new(),
         }
     }
 

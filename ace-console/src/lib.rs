@@ -24,7 +24,7 @@ mod look_back;
 mod server;
 
 pub use approver::{WebApprover, WebConfig};
-pub use hub::{Console, Message, Push, ReviewView};
+pub use hub::{Console, MarkView, Message, Push, ReviewView};
 pub use look_back::EVENTS_FILE;
 pub use server::{ServeError, ServeOptions, Served};
 
