@@ -659,6 +659,8 @@ fn terminal_review_reads_answers_and_keeps_its_pictures_in_the_run_directory() {
         stdout.contains("numbered on the picture: 1 1 cube, 2 2 cube"),
         "{stdout}"
     );
+    // Places too, located at the survey: `l <n>` puts the object there.
+    assert!(stdout.contains("slot 1"), "{stdout}");
     assert!(stdout.contains("3 approved, 1 corrected"), "{stdout}");
     let review = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../runs"))
         .join(&task)

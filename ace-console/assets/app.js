@@ -236,7 +236,7 @@ function render() {
   marks.replaceChildren();
   if (pending && s.picture && s.picture.review === pending) {
     for (const m of pending.marks || []) {
-      const d = el("div", "mark", String(m.number));
+      const d = el("div", m.zone ? "mark zone" : "mark", String(m.number));
       d.title = m.name;
       d.style.left = (m.x / pending.width * 100) + "%";
       d.style.top = (m.y / pending.height * 100) + "%";
@@ -411,9 +411,10 @@ document.addEventListener("keydown", (ev) => {
     const r = id != null && fold(msgs.length).reviews.get(id);
     const m = r && (r.view.marks || []).find((x) => x.number === Number(ev.key));
     if (!m) return;
-    const mode = clickMode === "not" ? "not" : "pick";
+    // A place's number says where it goes; an object's what to pick (or not).
+    const mode = m.zone ? "place" : clickMode === "not" ? "not" : "pick";
     marker = { x: m.x, y: m.y };
-    note(`${mode === "not" ? "not" : "pick"} object ${m.number} (${m.name})…`);
+    note(`${mode} ${m.number} (${m.name})…`);
     answer({ verdict: "correct", [mode]: [m.x, m.y] });
   }
 });

@@ -93,6 +93,7 @@ impl Approver for WebApprover {
                     name: m.name.clone(),
                     x: m.at.x,
                     y: m.at.y,
+                    zone: m.zone,
                 })
                 .collect(),
         };

@@ -152,6 +152,8 @@ pub struct MarkView {
     pub x: f32,
     /// Where it was last seen, camera pixels.
     pub y: f32,
+    /// A place (a zone) rather than an object.
+    pub zone: bool,
 }
 
 /// A review's pictures and, until someone answers, where the answer goes.

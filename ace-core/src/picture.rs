@@ -79,11 +79,19 @@ pub fn review_picture_marked(
         let label = m.number.to_string();
         let tw = 16 * label.len() as u32 + 6;
         let x = ((m.at.x.max(0.0) as u32) * k).saturating_sub(tw / 2);
-        let y = ((m.at.y.max(0.0) as u32) * k).saturating_sub(26 + 6 * k);
+        // An object's number sits above it (its top face stays visible), a place's on it.
+        let lift = if m.zone { 11 } else { 26 + 6 * k };
+        let y = ((m.at.y.max(0.0) as u32) * k).saturating_sub(lift);
         if x + tw > w * k || y + 22 > h * k {
             continue;
         }
-        fill(&mut out, x, y, tw, 22, Rgb([20, 20, 20]));
+        // Places on a tab in the place colour's dark shade, objects on a black one.
+        let tab = if m.zone {
+            Rgb([0, 70, 95])
+        } else {
+            Rgb([20, 20, 20])
+        };
+        fill(&mut out, x, y, tw, 22, tab);
         text(&mut out, x + 3, y + 3, &label, 2, Rgb([255, 255, 255]));
     }
     Ok(out)
@@ -159,6 +167,7 @@ mod tests {
             object_id: "cube_7".into(),
             name: "7 cube".into(),
             at: PixelPoint::new(100.0, 100.0),
+            zone: false,
         };
         let plain = review_picture(&mask, &rgb, "s1").unwrap();
         let marked = review_picture_marked(&mask, &rgb, "s1", &[mark]).unwrap();

@@ -619,8 +619,9 @@ pub struct Proposal {
     pub attempt: u32,
     /// Review round within the attempt (1 for the first).
     pub round: u32,
-    /// The objects memory knows on the table, numbered from 1 where they were last seen, so a
-    /// person can answer "the object to pick is number 3" instead of with pixels.
+    /// The objects memory knows on the table, then the places (zones) it has located, numbered
+    /// from 1 where they were last seen, so a person can answer "pick number 3" or "put it at
+    /// number 10" instead of with pixels.
     pub marks: Vec<Mark>,
 }
 
@@ -635,6 +636,8 @@ pub struct Mark {
     pub name: String,
     /// Where it was last seen (its region's centroid), camera pixels.
     pub at: PixelPoint,
+    /// Whether it is a place (a zone of the workspace) rather than an object to pick.
+    pub zone: bool,
 }
 
 /// A human's correction of a proposed mask.

@@ -52,7 +52,7 @@ impl TerminalApprover {
     }
 }
 
-const HELP: &str = "answer: a = approve | r <why> = reject | p <n> or p <x> <y> = pick object n (its number on the picture) or at pixel | l <x> <y> = place at pixel | x <n> or x <x> <y> = not that object | q <why> = abort";
+const HELP: &str = "answer: a = approve | r <why> = reject | p <n> or p <x> <y> = pick object n (its number on the picture) or at pixel | l <n> or l <x> <y> = put it at place n or at pixel | x <n> or x <x> <y> = not that object | q <why> = abort";
 
 /// Parses one answer line; `marks` are the picture's numbered objects (`p 3`). `Err` carries
 /// what to tell the person.
@@ -60,18 +60,26 @@ pub fn parse_answer(line: &str, marks: &[Mark]) -> std::result::Result<Verdict, 
     let line = line.trim();
     let (head, rest) = line.split_once(char::is_whitespace).unwrap_or((line, ""));
     let rest = rest.trim();
-    let point = |rest: &str| -> std::result::Result<PixelPoint, String> {
+    // A number on the picture (an object for `p`/`x`, a place for `l`), or pixel coordinates.
+    let point = |rest: &str, zone: bool| -> std::result::Result<PixelPoint, String> {
         if let Ok(n) = rest.parse::<usize>() {
-            return marks
-                .iter()
-                .find(|m| m.number == n)
-                .map(|m| m.at)
-                .ok_or_else(|| {
-                    format!(
-                        "there is no object {n} on the picture (1 to {})",
-                        marks.len()
-                    )
-                });
+            let m = marks.iter().find(|m| m.number == n).ok_or_else(|| {
+                format!(
+                    "there is no number {n} on the picture (1 to {})",
+                    marks.len()
+                )
+            })?;
+            return match (m.zone, zone) {
+                (true, false) => Err(format!(
+                    "{n} is a place ({}); pick an object's number, or `l {n}` to put it there",
+                    m.name
+                )),
+                (false, true) => Err(format!(
+                    "{n} is an object ({}); give a place's number or pixel coordinates",
+                    m.name
+                )),
+                _ => Ok(m.at),
+            };
         }
         let v: Vec<f32> = rest
             .split(|c: char| c.is_whitespace() || c == ',')
@@ -98,15 +106,15 @@ pub fn parse_answer(line: &str, marks: &[Mark]) -> std::result::Result<Verdict, 
             }
         }
         "p" | "pick" => Ok(Verdict::Correct(Correction::Points {
-            pick: Some(point(rest)?),
+            pick: Some(point(rest, false)?),
             place: None,
         })),
         "l" | "place" => Ok(Verdict::Correct(Correction::Points {
             pick: None,
-            place: Some(point(rest)?),
+            place: Some(point(rest, true)?),
         })),
         "x" | "not" => Ok(Verdict::Correct(Correction::Exclude {
-            points: vec![point(rest)?],
+            points: vec![point(rest, false)?],
         })),
         "q" | "quit" | "abort" => Ok(Verdict::Abort {
             reason: if rest.is_empty() {
@@ -265,12 +273,36 @@ mod tests {
             parse_answer("x 5 6", &[]),
             Ok(Verdict::Correct(Correction::Exclude { points })) if points.len() == 1
         ));
-        let marks = [Mark {
-            number: 3,
-            object_id: "cube_6".into(),
-            name: "6 cube".into(),
-            at: PixelPoint::new(40.0, 50.0),
-        }];
+        let marks = [
+            Mark {
+                number: 3,
+                object_id: "cube_6".into(),
+                name: "6 cube".into(),
+                at: PixelPoint::new(40.0, 50.0),
+                zone: false,
+            },
+            Mark {
+                number: 9,
+                object_id: "slot_1".into(),
+                name: "slot 1".into(),
+                at: PixelPoint::new(100.0, 120.0),
+                zone: true,
+            },
+        ];
+        assert!(matches!(
+            parse_answer("l 9", &marks),
+            Ok(Verdict::Correct(Correction::Points { pick: None, place: Some(p) })) if p == PixelPoint::new(100.0, 120.0)
+        ));
+        assert!(
+            parse_answer("p 9", &marks)
+                .unwrap_err()
+                .contains("is a place")
+        );
+        assert!(
+            parse_answer("l 3", &marks)
+                .unwrap_err()
+                .contains("is an object")
+        );
         assert!(matches!(
             parse_answer("p 3", &marks),
             Ok(Verdict::Correct(Correction::Points { pick: Some(p), place: None })) if p == PixelPoint::new(40.0, 50.0)
@@ -278,7 +310,7 @@ mod tests {
         assert!(
             parse_answer("p 4", &marks)
                 .unwrap_err()
-                .contains("no object 4")
+                .contains("no number 4")
         );
         assert!(matches!(parse_answer("q", &[]), Ok(Verdict::Abort { .. })));
         assert!(

@@ -565,7 +565,25 @@ impl Run {
         let t = Instant::now();
         let objects = self.parts.grounder.survey(frame).await?;
         let zones = objects.iter().filter(|o| o.is_zone()).count();
-        for object in objects {
+        for mut object in objects {
+            // Where each zone is, when the grounder can say: review pictures number places too.
+            if object.is_zone() && object.position.is_none() {
+                let q = crate::traits::GroundQuery {
+                    text: object.name.clone(),
+                    target: crate::traits::TargetKind::Zone,
+                    points: Vec::new(),
+                    object_id: None,
+                };
+                match self.parts.grounder.segment(frame, &q).await {
+                    Ok(c) => {
+                        if let Some(best) = c.into_iter().find(|c| c.mask.size() == frame.size()) {
+                            object.position = best.mask.centroid();
+                            object.last_mask = Some(best.mask);
+                        }
+                    }
+                    Err(e) => tracing::debug!("zone {} not located at survey: {e}", object.name),
+                }
+            }
             self.commit(Record::ObjectUpserted { object }).await?;
         }
         self.add_stage("survey", t);

@@ -229,19 +229,25 @@ impl Run {
         )))
     }
 
-    /// The objects memory has seen, numbered in id order, for the review picture.
+    /// The objects memory has seen, then the zones it has located, each in id order, numbered
+    /// for the review picture.
     fn marks(&self) -> Vec<Mark> {
-        self.mem
-            .objects
-            .values()
-            .filter(|o| o.kind == ObjectKind::Object)
-            .filter_map(|o| o.position.map(|at| (o, at)))
+        let of = |kind: ObjectKind| {
+            self.mem
+                .objects
+                .values()
+                .filter(move |o| o.kind == kind)
+                .filter_map(|o| o.position.map(|at| (o, at)))
+        };
+        of(ObjectKind::Object)
+            .chain(of(ObjectKind::Zone))
             .enumerate()
             .map(|(i, (o, at))| Mark {
                 number: i + 1,
                 object_id: o.id.clone(),
                 name: o.name.clone(),
                 at,
+                zone: o.kind == ObjectKind::Zone,
             })
             .collect()
     }
