@@ -98,11 +98,12 @@ fn bars(path: &Path, title: &str, rows: &[(String, (f64, f64, f64))]) -> anyhow:
         .x_label_formatter(&label)
         .x_label_style(("sans-serif", 12))
         .draw()?;
+    // The paper's bars grey, this project's runs green.
     let colour = |i: usize| {
-        if i + 1 == rows.len() {
-            RGBColor(31, 111, 58)
-        } else {
+        if rows[i].0.starts_with("paper") {
             RGBColor(150, 150, 150)
+        } else {
+            RGBColor(31, 111, 58)
         }
     };
     chart.draw_series(rows.iter().enumerate().map(|(i, (_, v))| {
