@@ -159,8 +159,10 @@ impl Approver for TerminalApprover {
             .map_err(|e| {
                 Error::backend(format!("cannot write {}", path.display())).with_source(e)
             })?;
-        let header = format!(
-            "\nreview {} (attempt {}, round {}): {}\n  {}\n  overlay (pick orange, place cyan): {}\n{HELP}\n> ",
+        let messages = self.messages.clone();
+        let marks = p.marks.clone();
+        let mut header = format!(
+            "\nreview {} (attempt {}, round {}): {}\n  {}\n  overlay (pick orange, place cyan): {}\n",
             p.step.id,
             p.attempt,
             p.round,
@@ -172,28 +174,22 @@ impl Approver for TerminalApprover {
             },
             path.display()
         );
-        let messages = self.messages.clone();
-        let marks = p.marks.clone();
-        let listed: Vec<String> = marks
-            .iter()
-            .map(|m| format!("{} {}", m.number, m.name))
-            .collect();
-        let header = if listed.is_empty() {
-            header
-        } else {
-            header.replace(
-                &format!("\n{HELP}"),
-                &format!("\n  numbered on the picture: {}\n{HELP}", listed.join(", ")),
-            )
-        };
-        let header = if messages.is_some() {
-            header.replace(
-                "\n> ",
-                "\n  m <text> = tell the planner (it hears it after this step)\n> ",
-            )
-        } else {
-            header
-        };
+        if !marks.is_empty() {
+            let listed: Vec<String> = marks
+                .iter()
+                .map(|m| format!("{} {}", m.number, m.name))
+                .collect();
+            header.push_str(&format!(
+                "  numbered on the picture: {}\n",
+                listed.join(", ")
+            ));
+        }
+        header.push_str(HELP);
+        header.push('\n');
+        if messages.is_some() {
+            header.push_str("  m <text> = tell the planner (it hears it after this step)\n");
+        }
+        header.push_str("> ");
         tokio::task::spawn_blocking(move || {
             let stdin = std::io::stdin();
             let mut out = std::io::stdout();

@@ -136,26 +136,9 @@ impl Run {
                     let target = footprint.centroid().ok_or_else(|| {
                         Error::perception("the corrected mask has no place region")
                     })?;
-                    footprint = c.mask.moved_to(target)?;
-                    mask = GoalMask::compose(&c.mask, target)?.with_meta(
-                        Provenance::HumanEdit,
-                        1.0,
-                        frame.sequence,
-                    );
-                    self.commit(Record::MaskSet {
-                        step_id: goal.id.clone(),
-                        mask: mask.clone(),
-                    })
-                    .await?;
-                    self.save_mask(
-                        &goal.id,
-                        attempt,
-                        &format!("corrected-r{round}"),
-                        &mask,
-                        &frame,
-                        &goal.describe(),
-                    )
-                    .await?;
+                    (mask, footprint) = self
+                        .recompose(goal, attempt, round, &frame, &c.mask, target)
+                        .await?;
                 }
                 Verdict::Correct(Correction::Points { pick, place }) => {
                     self.corrections += 1;
@@ -200,26 +183,9 @@ impl Run {
                     let target = clicked.or_else(|| footprint.centroid()).ok_or_else(|| {
                         Error::perception("the corrected mask has no place region")
                     })?;
-                    footprint = pick_region.moved_to(target)?;
-                    mask = GoalMask::compose(&pick_region, target)?.with_meta(
-                        Provenance::HumanEdit,
-                        1.0,
-                        frame.sequence,
-                    );
-                    self.commit(Record::MaskSet {
-                        step_id: goal.id.clone(),
-                        mask: mask.clone(),
-                    })
-                    .await?;
-                    self.save_mask(
-                        &goal.id,
-                        attempt,
-                        &format!("corrected-r{round}"),
-                        &mask,
-                        &frame,
-                        &goal.describe(),
-                    )
-                    .await?;
+                    (mask, footprint) = self
+                        .recompose(goal, attempt, round, &frame, &pick_region, target)
+                        .await?;
                 }
             }
         }
@@ -227,6 +193,37 @@ impl Run {
             "no agreement on the mask after {} review rounds",
             self.parts.config.max_review_rounds
         )))
+    }
+
+    /// A corrected mask: `pick` with its footprint moved to `target`, the person's edit,
+    /// journaled and saved as review round `round`'s picture. Returns the mask and footprint.
+    async fn recompose(
+        &mut self,
+        goal: &SubGoal,
+        attempt: u32,
+        round: u32,
+        frame: &Frame,
+        pick: &BinaryMask,
+        target: PixelPoint,
+    ) -> Result<(GoalMask, BinaryMask)> {
+        let footprint = pick.moved_to(target)?;
+        let mask =
+            GoalMask::compose(pick, target)?.with_meta(Provenance::HumanEdit, 1.0, frame.sequence);
+        self.commit(Record::MaskSet {
+            step_id: goal.id.clone(),
+            mask: mask.clone(),
+        })
+        .await?;
+        self.save_mask(
+            &goal.id,
+            attempt,
+            &format!("corrected-r{round}"),
+            &mask,
+            frame,
+            &goal.describe(),
+        )
+        .await?;
+        Ok((mask, footprint))
     }
 
     /// The objects memory has seen, then the zones it has located, each in id order, numbered
