@@ -1,22 +1,10 @@
 //! The `ace` binary as a person uses it: checks, errors, and a bench smoke test whose JSON
 //! must keep the shape docs/benchmarks.md documents.
 
+mod common;
+
+use common::{ace, fresh, variant};
 use std::process::Command;
-
-/// A task name no earlier test run used (run directories outlive the tests).
-fn fresh(name: &str) -> String {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    format!("{name}-{}-{t}", std::process::id())
-}
-
-fn ace() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ace"));
-    c.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    c
-}
 
 #[test]
 fn check_validates_the_shipped_configs() {
@@ -219,21 +207,6 @@ fn ace_run_in_simulation_prints_the_fine_grained_score() {
     );
 }
 
-/// A stack like the shipped formula one with one line replaced, written beside it (so its
-/// relative paths still resolve).
-fn variant(name: &str, from: &str, to: &str) -> std::path::PathBuf {
-    let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    let text = std::fs::read_to_string(root.join("configs/sim-formula.toml")).unwrap();
-    assert!(text.contains(from), "{from}");
-    let dir = root.join("target/cli-test-configs");
-    std::fs::create_dir_all(&dir).unwrap();
-    // Relative paths in the copy resolve from target/cli-test-configs like from configs/.
-    let text = text.replace(from, to).replace("\"../", "\"../../");
-    let p = dir.join(format!("{name}.toml"));
-    std::fs::write(&p, text).unwrap();
-    p
-}
-
 #[test]
 fn check_refuses_what_run_would_refuse() {
     let runs_file = std::env::temp_dir().join(format!("ace-runs-file-{}", std::process::id()));
@@ -292,7 +265,7 @@ fn check_refuses_what_run_would_refuse() {
         ("memory", "path = \"../runs\"", runs_path, "not a directory"),
     ];
     for (name, from, to, expect) in cases {
-        let p = variant(&format!("check-{name}"), from, &to);
+        let p = variant(&format!("check-{name}"), &[(from, &to)]);
         let out = ace().args(["check", p.to_str().unwrap()]).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {err}");

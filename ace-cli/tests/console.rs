@@ -3,6 +3,7 @@
 //! would see under target/console-screenshots/.
 
 mod browser;
+mod common;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -11,27 +12,16 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use browser::{Driver, Session, http, http_bytes};
+use common::{fresh, root, variant};
 use serde_json::json;
 
 /// One browser test at a time: each runs a simulation and a browser on a 2-core machine.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn root() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-}
-
 fn shots() -> PathBuf {
     let d = root().join("target/console-screenshots");
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn fresh(name: &str) -> String {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    format!("{name}-{}-{t}", std::process::id())
 }
 
 /// A running `ace` with the console: its URL, port, token and everything it printed.
@@ -152,6 +142,21 @@ impl Drop for Ace {
     }
 }
 
+/// A real click on camera pixel `(x, y)` of the 320 × 240 picture element `id` shows, however
+/// large the page draws it.
+fn click_pixel(s: &Session, id: &str, (x, y): (f64, f64)) {
+    let rect = s.js(
+        "const r = document.getElementById(arguments[0]).getBoundingClientRect(); return [r.width, r.height]",
+        json!([id]),
+    );
+    let (w, h) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());
+    s.click_at(
+        &format!("#{id}"),
+        ((x / 320.0 - 0.5) * w).round() as i64,
+        ((y / 240.0 - 0.5) * h).round() as i64,
+    );
+}
+
 /// Waits for review `id` (or a later one) to wait on the page with its picture loaded;
 /// returns its id.
 fn review(s: &Session, id: u64) -> u64 {
@@ -224,22 +229,6 @@ fn centroid_of(config: &Path, seed: u64, object: &str) -> (f64, f64) {
     }
     assert!(n > 20.0, "{object} hardly visible");
     (sx / n + 0.5, sy / n + 0.5)
-}
-
-/// A stack like the shipped formula one with one line replaced, written beside it (so its
-/// relative paths still resolve).
-fn variant(name: &str, edits: &[(&str, &str)]) -> PathBuf {
-    let mut text = std::fs::read_to_string(root().join("configs/sim-formula.toml")).unwrap();
-    for (from, to) in edits {
-        assert!(text.contains(from), "{from}");
-        text = text.replace(from, to);
-    }
-    let dir = root().join("target/console-test-configs");
-    std::fs::create_dir_all(&dir).unwrap();
-    let text = text.replace("\"../", "\"../../");
-    let p = dir.join(format!("{name}.toml"));
-    std::fs::write(&p, text).unwrap();
-    p
 }
 
 #[test]
@@ -434,15 +423,7 @@ fn a_wrong_mask_is_corrected_by_a_click_and_the_stop_button_stops_the_arm() {
         "the plan this test knows"
     );
     s.screenshot(&shots().join("5-wrong-mask.png"));
-    let rect = s.js("const r = document.getElementById('view').getBoundingClientRect(); return [r.width, r.height]", json!([]));
-    let (w, h) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());
-    let click = |(x, y): (f64, f64)| {
-        s.click_at(
-            "#view",
-            ((x / 320.0 - 0.5) * w).round() as i64,
-            ((y / 240.0 - 0.5) * h).round() as i64,
-        )
-    };
+    let click = |at: (f64, f64)| click_pixel(&s, "view", at);
     // The place is wrong (the grounder shifts every zone by (40, 20) px): the slot is 40 px
     // left of it and 20 px up. A click says where the cube should stand; the first shows how
     // far the footprint sits from its standing point, the second puts it on the slot.
@@ -632,16 +613,7 @@ fn a_rejection_with_feedback_replans_and_a_chat_message_changes_the_plan() {
         "return !document.getElementById('paint-canvas').hidden",
     );
     let pick = ace.centroid(2, 127);
-    let rect = s.js(
-        "const r = document.getElementById('paint-canvas').getBoundingClientRect(); return [r.width, r.height]",
-        json!([]),
-    );
-    let (w, h) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());
-    s.click_at(
-        "#paint-canvas",
-        ((pick.0 / 320.0 - 0.5) * w).round() as i64,
-        ((pick.1 / 240.0 - 0.5) * h).round() as i64,
-    );
+    click_pixel(&s, "paint-canvas", pick);
     s.screenshot(&shots().join("9b-painting.png"));
     s.click("#paint-send");
     s.wait_for(

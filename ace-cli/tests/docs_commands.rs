@@ -3,13 +3,13 @@
 //! commands that run here in seconds are run, as written (placeholders filled in).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use clap::Parser;
 
-fn root() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-}
+mod common;
+
+use common::{ace, root};
 
 /// Shell words of one line (double and single quotes; no expansions are used in the docs).
 fn words(line: &str) -> Vec<String> {
@@ -115,12 +115,6 @@ fn every_ace_command_in_the_docs_parses_and_names_files_that_exist() {
         checked > 30,
         "only {checked} commands found: is the parser right?"
     );
-}
-
-fn ace() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ace"));
-    c.current_dir(root());
-    c
 }
 
 /// Runs one README command; returns its stdout.
