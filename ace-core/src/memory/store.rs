@@ -490,7 +490,18 @@ mod tests {
         // Reading is allowed; the lock goes with the first store.
         assert_eq!(second.load(&task).await.unwrap().len(), 1);
         drop(first);
-        second.append(&task, &said("b")).await.unwrap();
+        // Another test of this process may be forking a child right now: flock(2) locks are
+        // shared with a forked child until it execs (the fd is close-on-exec), so the lock
+        // can outlive `first` by that moment.
+        let mut again = second.append(&task, &said("b")).await;
+        for _ in 0..100 {
+            if again.is_ok() {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+            again = second.append(&task, &said("b")).await;
+        }
+        again.unwrap();
         assert_eq!(second.load(&task).await.unwrap().len(), 2);
     }
 
