@@ -625,6 +625,9 @@ pub struct Proposal {
     /// from 1 where they were last seen, so a person can answer "pick number 3" or "put it at
     /// number 10" instead of with pixels.
     pub marks: Vec<Mark>,
+    /// What the engine knows about the mask beside the mask itself (scores, memory,
+    /// geometry, history), for approvers that decide without a person.
+    pub evidence: crate::approve::ReviewEvidence,
 }
 
 /// A numbered object on a review picture.
@@ -707,6 +710,20 @@ pub trait Approver: Send + Sync {
     /// # Behavior
     /// - May take as long as the person takes; the engine cancels it on Ctrl-C.
     async fn review(&self, proposal: &Proposal) -> Result<Verdict>;
+
+    /// Like [`review`](Approver::review), with the record of how an approver that decides on
+    /// its own reached the verdict. The engine calls this one and journals the audit.
+    ///
+    /// # Behavior
+    /// - The default calls `review` and returns no audit (the verdict is all there is).
+    /// - An approver that may approve without asking returns an audit for every verdict,
+    ///   asked or not.
+    async fn review_audited(
+        &self,
+        proposal: &Proposal,
+    ) -> Result<(Verdict, Option<crate::approve::Audit>)> {
+        Ok((self.review(proposal).await?, None))
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

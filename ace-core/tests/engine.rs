@@ -879,3 +879,67 @@ async fn a_negative_click_regrounds_the_pick_without_that_object() {
         "the other object went to slot 1"
     );
 }
+
+#[tokio::test(start_paused = true)]
+async fn calibrated_approval_asks_about_a_new_class_then_journals_what_it_approved_alone() {
+    let world = FakeWorld::number_cubes();
+    // Two missed grasps: three attempts at the same step, the same class each time.
+    world.push_faults([TransferFault::Miss, TransferFault::Miss]);
+    let person = ScriptedApprover::new(Some(world.clone()), []);
+    let asked = person.proposals();
+    let approver = ace_core::approve::CalibratedApprover::new(
+        Box::new(person),
+        ace_core::approve::Estimator::GroundingScore,
+        Some(0.8),
+    );
+    let stack = fake_stack(
+        &world,
+        ScriptedPlanner::new(plan(vec![step("s1", "cube_3", "slot 1")])),
+        approver,
+        RecordingArm::new(Some(world.clone())),
+        cfg(),
+    );
+    let mut engine = Engine::new(stack);
+    let store = engine.store();
+    let s = engine.run(TaskId::new("calibrated"), "x").await.unwrap();
+    assert!(s.success(), "{:?}", s.status);
+    assert_eq!((s.reviews, s.reviews_asked), (3, 1));
+    assert_eq!(
+        asked.lock().unwrap().len(),
+        1,
+        "the person saw one proposal"
+    );
+    let records = store.load(&TaskId::new("calibrated")).await.unwrap();
+    ace_core::Memory::replay_checked(&records).unwrap();
+    let audits: Vec<(bool, String)> = records
+        .iter()
+        .filter_map(|r| match r {
+            ace_core::Record::Reviewed {
+                verdict,
+                audit: Some(a),
+                evidence,
+                ..
+            } => {
+                assert_eq!(verdict, "approve");
+                assert_eq!(evidence.grounding_score, Some(0.9));
+                assert_eq!(a.estimate, Some(0.9f32 as f64));
+                Some((a.asked, a.reason.clone()))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(audits.len(), 3, "{audits:?}");
+    assert!(audits[0].0 && audits[0].1.contains("first grounding"));
+    assert!(!audits[1].0 && !audits[2].0, "{audits:?}");
+    // What `ace approval fit` learns from: two misses, then the success.
+    let labels: Vec<bool> = ace_core::approve::samples_from_journal(&records)
+        .iter()
+        .map(|s| s.success)
+        .collect();
+    assert_eq!(labels, [false, false, true]);
+    let evidence: Vec<u32> = ace_core::approve::samples_from_journal(&records)
+        .iter()
+        .map(|s| s.evidence.earlier_failures)
+        .collect();
+    assert_eq!(evidence, [0, 1, 2]);
+}

@@ -80,6 +80,9 @@ pub enum EventKind {
         verdict: String,
         /// What they said, for rejections and aborts.
         feedback: Option<String>,
+        /// How an approver that decides on its own decided (`None` for the others).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        audit: Option<crate::approve::Audit>,
     },
     /// The tracker started on the approved mask: execution follows.
     TrackingStarted {
@@ -177,6 +180,12 @@ pub struct RunSummary {
     pub rejections: u32,
     /// Reviews answered with a correction.
     pub corrections: u32,
+    /// Review rounds in all (approved automatically or not).
+    #[serde(default)]
+    pub reviews: u32,
+    /// Of those, the ones a person (or the simulated one) was asked about.
+    #[serde(default)]
+    pub reviews_asked: u32,
     /// Control ticks in all.
     pub ticks: u64,
     /// Wall time of the run, seconds.

@@ -11,6 +11,7 @@ mod artifacts;
 mod control;
 mod decide;
 mod events;
+mod evidence;
 mod perception;
 pub mod place;
 mod recheck;
@@ -291,6 +292,8 @@ impl Engine {
             approvals: 0,
             rejections: 0,
             corrections: 0,
+            reviews: 0,
+            reviews_asked: 0,
         };
         let worker = spawn_child(run.drive(start));
         let cancel = self.cancel.clone();
@@ -383,6 +386,8 @@ struct Run {
     approvals: u32,
     rejections: u32,
     corrections: u32,
+    reviews: u32,
+    reviews_asked: u32,
 }
 
 impl Run {
@@ -889,6 +894,8 @@ impl Run {
             approvals: self.approvals,
             rejections: self.rejections,
             corrections: self.corrections,
+            reviews: self.reviews,
+            reviews_asked: self.reviews_asked,
             ticks: self.ticks,
             wall: self.started.elapsed(),
             stage_time: self.stage_time.clone(),

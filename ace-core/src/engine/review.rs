@@ -7,6 +7,7 @@ use std::sync::Arc;
 use super::events::EventKind;
 use super::step::{Reviewed, choose};
 use super::{Run, spawn_child};
+use crate::approve::ReviewEvidence;
 use crate::error::{Error, ErrorKind, Result};
 use crate::frame::Frame;
 use crate::mask::{BinaryMask, GoalMask, PixelPoint, Provenance};
@@ -22,7 +23,7 @@ impl Run {
         mut mask: GoalMask,
         mut footprint: BinaryMask,
         frame: Arc<Frame>,
-        attempt: u32,
+        (attempt, grounding): (u32, &ReviewEvidence),
         object_id: &mut Option<ObjectId>,
     ) -> Result<Reviewed> {
         // The step as the person has made it: a click on another object edits what it picks.
@@ -39,10 +40,14 @@ impl Run {
                 attempt,
                 round,
                 marks: self.marks(),
+                evidence: super::evidence::for_round(
+                    grounding, goal, &mask, &footprint, attempt, round, &self.mem,
+                ),
             };
+            let evidence = proposal.evidence.clone();
             let approver = self.parts.approver.clone();
-            let child = spawn_child(async move { approver.review(&proposal).await });
-            let verdict = tokio::select! {
+            let child = spawn_child(async move { approver.review_audited(&proposal).await });
+            let (verdict, audit) = tokio::select! {
                 v = child.join() => v??,
                 _ = self.cancel.cancelled() => {
                     return Err(Error::new(ErrorKind::Cancelled, "cancelled during review"));
@@ -54,11 +59,28 @@ impl Run {
                 Verdict::Reject { feedback } => ("reject", Some(feedback.clone())),
                 Verdict::Abort { reason } => ("abort", Some(reason.clone())),
             };
+            self.reviews += 1;
+            if audit
+                .as_ref()
+                .map_or(self.parts.approver.is_human(), |a| a.asked)
+            {
+                self.reviews_asked += 1;
+            }
+            self.commit(Record::Reviewed {
+                step_id: goal.id.clone(),
+                attempt,
+                round,
+                verdict: name.into(),
+                evidence,
+                audit: audit.clone(),
+            })
+            .await?;
             self.emit(
                 Some(&goal.id),
                 EventKind::Reviewed {
                     verdict: name.into(),
                     feedback,
+                    audit,
                 },
             );
             match verdict {

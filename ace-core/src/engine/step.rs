@@ -48,6 +48,8 @@ pub(super) struct Grounded {
     label: String,
     /// The zone the object must end up standing in (`None` when the target is no zone).
     zone: Option<String>,
+    /// What the grounding showed, for the review.
+    evidence: crate::approve::ReviewEvidence,
 }
 
 pub(super) enum Reviewed {
@@ -169,7 +171,7 @@ impl Run {
                         .place_point(&goal.place, &frame, &r.object_region, r.object_id.as_ref())
                         .await
                 {
-                    r.place_point = p;
+                    r.place_point = p.0;
                 }
                 Grounded {
                     footprint: r.object_region.moved_to(r.place_point)?,
@@ -182,6 +184,7 @@ impl Run {
                     object_id: r.object_id.or_else(|| goal.pick.object_id.clone()),
                     label: goal.pick.text.clone(),
                     zone: r.zone,
+                    evidence: super::evidence::of_repair(goal, &self.mem),
                 }
             }
             None => match self.ground(goal, &frame).await? {
@@ -237,7 +240,7 @@ impl Run {
                 grounded.mask,
                 grounded.footprint,
                 frame.clone(),
-                attempt,
+                (attempt, &grounded.evidence),
                 &mut object_id,
             )
             .await?;
@@ -334,13 +337,20 @@ impl Run {
         let cands = self
             .segment(frame, query(&goal.pick, TargetKind::Object))
             .await?;
+        let scores: Vec<f32> = cands.iter().map(|c| c.score).collect();
         let Some(pick) = choose(cands, goal.pick.object_id.as_ref(), None, &self.mem.objects)
         else {
             return Ok(None);
         };
-        let place_point = self
+        let evidence = super::evidence::of_grounding(goal, &scores, &pick, &self.mem);
+        let (place_point, zone_mask) = self
             .place_point(&goal.place, frame, &pick.mask, pick.object_id.as_ref())
             .await?;
+        let mut evidence = evidence;
+        evidence.zone_iou = match (&goal.place, zone_mask) {
+            (PlaceSpec::Zone { name }, Some(m)) => super::evidence::zone_iou(name, &m, &self.mem),
+            _ => None,
+        };
         let mask = GoalMask::compose(&pick.mask, place_point)?.with_meta(
             Provenance::Grounder,
             pick.score,
@@ -353,16 +363,18 @@ impl Run {
             object_id: pick.object_id.or_else(|| goal.pick.object_id.clone()),
             label: pick.label,
             zone: zone_of(&goal.place),
+            evidence,
         }))
     }
 
+    /// Where the object should go, and for a zone the zone's region as grounded now.
     async fn place_point(
         &self,
         spec: &PlaceSpec,
         frame: &Frame,
         pick: &BinaryMask,
         pick_id: Option<&ObjectId>,
-    ) -> Result<PixelPoint> {
+    ) -> Result<(PixelPoint, Option<BinaryMask>)> {
         let not_found = |what: &str| {
             Error::perception(format!("place target `{what}` not found in the frame")).temporary()
         };
@@ -373,7 +385,10 @@ impl Run {
                     .await?;
                 let c = choose(cands, target.object_id.as_ref(), pick_id, &self.mem.objects)
                     .ok_or_else(|| not_found(&target.text))?;
-                c.mask.centroid().ok_or_else(|| not_found(&target.text))
+                Ok((
+                    c.mask.centroid().ok_or_else(|| not_found(&target.text))?,
+                    None,
+                ))
             }
             PlaceSpec::Zone { name } => {
                 let q = GroundQuery {
@@ -395,7 +410,8 @@ impl Run {
                 // `None` only for an empty pick region, which the search refuses.
                 let offset = place::standing_offset_of(pick, frame, self.parts.config.upright())
                     .unwrap_or(PixelPoint::new(0.0, 0.0));
-                place::free_spot_in_zone(&zone.mask, pick, offset, &occupied)
+                let at = place::free_spot_in_zone(&zone.mask, pick, offset, &occupied)?;
+                Ok((at, Some(zone.mask)))
             }
             PlaceSpec::Relative {
                 anchor,
@@ -407,7 +423,7 @@ impl Run {
                     .await?;
                 let a = choose(cands, anchor.object_id.as_ref(), pick_id, &self.mem.objects)
                     .ok_or_else(|| not_found(&anchor.text))?;
-                place::relative_point(&a.mask, pick, *relation, *gap)
+                Ok((place::relative_point(&a.mask, pick, *relation, *gap)?, None))
             }
             PlaceSpec::Point { at } => {
                 let (w, h) = frame.size();
@@ -417,7 +433,7 @@ impl Run {
                         at.x, at.y
                     )));
                 }
-                Ok(*at)
+                Ok((*at, None))
             }
         }
     }

@@ -2,12 +2,12 @@
 //!
 //! ```text
 //! journal  = task-started body* [task-finished]
-//! body     = workflow-set | mask-set | tracking | attempts-set | step-reported | advanced
-//!          | reopened | object-upserted | appearance-stored | said | interrupted
+//! body     = workflow-set | mask-set | tracking | attempts-set | reviewed | step-reported
+//!          | advanced | reopened | object-upserted | appearance-stored | said | interrupted
 //! ```
 //!
 //! with these rules: the first `workflow-set` has no scope and every later one has one;
-//! `mask-set`, `attempts-set`, `step-reported` and `advanced` name the active step; `reopened`
+//! `mask-set`, `attempts-set`, `reviewed`, `step-reported` and `advanced` name the active step; `reopened`
 //! names a done step; nothing follows `task-finished`.
 
 use std::fmt;
@@ -48,6 +48,7 @@ fn name(r: &Record) -> &'static str {
         Record::Tracking { .. } => "tracking",
         Record::AttemptsSet { .. } => "attempts-set",
         Record::StepReported { .. } => "step-reported",
+        Record::Reviewed { .. } => "reviewed",
         Record::Advanced { .. } => "advanced",
         Record::Reopened { .. } => "reopened",
         Record::Interrupted { .. } => "interrupted",
@@ -108,6 +109,7 @@ pub(super) fn replay_checked(records: &[Record]) -> Result<Memory, JournalError>
             Record::MaskSet { step_id, .. }
             | Record::StepEdited { step_id, .. }
             | Record::AttemptsSet { step_id, .. }
+            | Record::Reviewed { step_id, .. }
             | Record::Advanced { step_id, .. } => must_be_active(step_id)?,
             Record::StepReported { report } => must_be_active(&report.step_id)?,
             Record::Reopened { step_id, .. } => {

@@ -332,6 +332,23 @@ pub enum Record {
         /// Its budgets now.
         attempts: Attempts,
     },
+    /// A proposal of the active step was reviewed: the verdict, what the engine knew, and how
+    /// an approver that decides on its own decided (the data `ace approval fit` learns from).
+    Reviewed {
+        /// The step.
+        step_id: String,
+        /// Its attempt (1 for the first).
+        attempt: u32,
+        /// The review round within the attempt (1 for the first).
+        round: u32,
+        /// `approve`, `correct`, `reject` or `abort`.
+        verdict: String,
+        /// What the engine knew.
+        evidence: crate::approve::ReviewEvidence,
+        /// How it was decided, when the approver says.
+        #[serde(default)]
+        audit: Option<crate::approve::Audit>,
+    },
     /// An execution report.
     StepReported {
         /// The report.
@@ -464,6 +481,8 @@ impl Memory {
                 self.live.attempts.insert(step_id.clone(), *attempts);
             }
             Record::StepReported { report } => self.reports.push(report.clone()),
+            // The journal keeps reviews for audits and fits; memory has no use for them.
+            Record::Reviewed { .. } => {}
             Record::Advanced { step_id, placement } => {
                 // Checked replay ([`Memory::replay_checked`]) rejects an `advanced` for a step
                 // that is not active; here it cannot fail.
