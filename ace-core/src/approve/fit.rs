@@ -3,12 +3,13 @@
 //! **Probability**: Platt scaling generalised to the evidence's features, i.e. an
 //! L2-regularised logistic regression of "the step succeeded when executed as shown" on
 //! [`ReviewEvidence::features`], fitted by Newton's method (iteratively reweighted least
-//! squares). **Threshold**: Learn-then-Test (Angelopoulos, Bates, Candès, Jordan, Lei 2021)
-//! with fixed-sequence testing: on a calibration split the runs' journals did not fit, the
-//! thresholds are tested from the highest estimate down, each with the exact binomial p-value
-//! of "more than `target_risk` of the steps it auto-approves fail"; the lowest threshold
-//! reached before the first test that fails is chosen. With probability at least `1 − delta`
-//! over the calibration runs, the chosen threshold's risk is at most `target_risk`.
+//! squares). **Threshold**: Learn-then-Test (Angelopoulos, Bates, Candès, Jordan, Lei 2021):
+//! on a calibration split the weights were not fitted on, a small family of thresholds (those
+//! approving `n0`, `2·n0`, `4·n0`, … of its reviews) is tested, each with the exact binomial
+//! p-value of "more than `target_risk` of the steps it auto-approves fail" at a Bonferroni
+//! level `delta / K`; the lowest threshold that passes is chosen. With probability at least
+//! `1 − delta` over the calibration runs, the chosen threshold's risk is at most
+//! `target_risk`.
 //!
 //! A sample is the first review round of a step attempt: label 1 when the mask was approved
 //! (by a person or automatically) and the attempt then succeeded, 0 when it was corrected or
@@ -149,7 +150,7 @@ impl ApprovalFit {
         let weights = logistic(&fit)?;
         let mut out = ApprovalFit {
             method: "logistic regression (Platt scaling on the review evidence, L2 1.0, Newton) + \
-                     Learn-then-Test fixed-sequence threshold (exact binomial p-values)"
+                     Learn-then-Test threshold (doubling grid, Bonferroni, exact binomial p-values)"
                 .into(),
             features: FEATURES.iter().map(|s| s.to_string()).collect(),
             weights,
@@ -292,16 +293,31 @@ fn risk_table(scored: &[(f64, bool)]) -> Vec<RiskRow> {
     rows
 }
 
-/// Learn-then-Test with fixed-sequence testing from the highest threshold down.
+/// Learn-then-Test with a Bonferroni-corrected family: the thresholds that auto-approve
+/// `n0`, `2·n0`, `4·n0`, … reviews and all of them (the grid depends on the estimates only,
+/// never on the labels), each tested at `delta / K`; the lowest threshold whose test passes is
+/// chosen. `n0` is the least count at which a test can pass at all (no failure among `n0`:
+/// `(1 − target)^n0 ≤ delta / K`). Unlike a fixed sequence from the top, one early failure
+/// among the few most confident reviews does not end the search.
 fn threshold_for(table: &[RiskRow], target_risk: f64, delta: f64) -> Option<f64> {
-    let mut chosen = None;
-    for row in table {
-        if binomial_cdf(row.failures, row.approved, target_risk) > delta {
-            break;
-        }
-        chosen = Some(row.threshold);
-    }
-    chosen
+    let total = table.last()?.approved;
+    let grid = (1..=16).find_map(|k| {
+        let n0 = ((delta / k as f64).ln() / (1.0 - target_risk).ln()).ceil() as usize;
+        let mut counts: Vec<usize> = std::iter::successors(Some(n0.max(1)), |n| Some(n * 2))
+            .take_while(|n| *n < total)
+            .collect();
+        counts.push(total);
+        (counts.len() <= k).then_some((counts, k))
+    });
+    let (counts, k) = grid?;
+    // The row of each grid count: the highest threshold approving at least that many (ties
+    // share a row, so a row may approve more).
+    counts
+        .iter()
+        .filter_map(|n| table.iter().find(|r| r.approved >= *n))
+        .filter(|r| binomial_cdf(r.failures, r.approved, target_risk) <= delta / k as f64)
+        .map(|r| r.threshold)
+        .reduce(f64::min)
 }
 
 /// `P(X ≤ k)` for `X ~ Binomial(n, p)`, summed in log space.
@@ -357,7 +373,7 @@ mod tests {
 
     #[test]
     fn the_fit_separates_what_fails_and_the_threshold_keeps_the_risk() {
-        let samples = world(600);
+        let samples = world(1200);
         let fit = ApprovalFit::fit(&samples, 0.05, 0.1).unwrap();
         let calm = fit.estimate(&sample(0.9, false, true).evidence).unwrap();
         let contested = fit.estimate(&sample(0.9, true, true).evidence).unwrap();
@@ -372,6 +388,30 @@ mod tests {
         assert!(fit.classes.contains("6 cube"));
         // A stricter target with the same table asks about everything.
         assert_eq!(fit.threshold_for(0.001), None);
+    }
+
+    #[test]
+    fn one_early_failure_does_not_end_the_search() {
+        // 1000 calibration reviews, highest estimate first: the very first one failed, then
+        // none until the 500th, then one in three.
+        let mut table = Vec::new();
+        let mut failures = 0;
+        for n in 1..=1000usize {
+            failures += usize::from(n == 1 || (n > 500 && n % 3 == 0));
+            table.push(RiskRow {
+                threshold: 1.0 - n as f64 * 0.0005,
+                approved: n,
+                failures,
+            });
+        }
+        // The grid is about 80, 160, 320, 640, 1000, each at 0.1 / K: 1 in ~320 passes, ~48 in
+        // ~640 do not.
+        let t = threshold_for(&table, 0.05, 0.1).expect("1 failure in 320 passes");
+        let row = table.iter().find(|r| r.threshold == t).unwrap();
+        assert!((300..=330).contains(&row.approved), "{row:?}");
+        // A target no count can meet: nothing is approved without asking.
+        assert_eq!(threshold_for(&table, 0.001, 0.1), None);
+        assert_eq!(threshold_for(&[], 0.05, 0.1), None);
     }
 
     #[test]
