@@ -51,6 +51,9 @@ enum Command {
     Record(crate::record::RecordArgs),
     /// Run the paper's evaluation protocol in simulation.
     Bench(crate::bench::BenchArgs),
+    /// Calibrated auto-approval: fit it on past runs' journals.
+    #[command(subcommand)]
+    Approval(crate::approval::ApprovalCommand),
     /// Compare bench runs on one HTML page: each run's `--json` file a row and a bar beside
     /// the paper's, with failures by stage and every trial.
     Report {
@@ -138,9 +141,11 @@ impl Command {
             Command::Check { config }
             | Command::Render { config, .. }
             | Command::Doctor { config, .. } => Some(config),
-            Command::Kinds | Command::Plugins(_) | Command::Ui { .. } | Command::Report { .. } => {
-                None
-            }
+            Command::Kinds
+            | Command::Plugins(_)
+            | Command::Ui { .. }
+            | Command::Report { .. }
+            | Command::Approval(_) => None,
             #[cfg(feature = "so101")]
             Command::Arm(_) => None,
             #[cfg(not(feature = "so101"))]
@@ -277,6 +282,7 @@ pub(crate) async fn dispatch(cli: Cli, mut registry: Registry) -> anyhow::Result
         }
         Command::Ui { run_dir, serve } => crate::console::look_back(&run_dir, &serve).await,
         Command::Report { out, runs } => crate::bench::report_from_files(&out, &runs),
+        Command::Approval(cmd) => crate::approval::approval(cmd).await,
         Command::Bench(mut args) => {
             args.quiet = quiet;
             crate::bench::bench(args, registry).await

@@ -12,6 +12,7 @@
 #![deny(missing_docs)]
 
 #[cfg(feature = "so101")]
+mod approval;
 mod arm;
 pub mod bench;
 mod camera;

@@ -83,9 +83,19 @@ pub(crate) fn line(e: &Event) -> Option<String> {
                 .unwrap_or_default()
         ),
         EventKind::ReviewRequested { .. } => return None,
-        EventKind::Reviewed { verdict, feedback } => {
+        EventKind::Reviewed {
+            verdict,
+            feedback,
+            audit,
+        } => {
+            // A calibrated approver says whether it asked, and why.
+            let how = match audit {
+                Some(a) if !a.asked => format!(" (without asking: {})", a.reason),
+                Some(a) => format!(" (asked: {})", a.reason),
+                None => String::new(),
+            };
             format!(
-                "review: {verdict}{}",
+                "review: {verdict}{how}{}",
                 feedback
                     .as_ref()
                     .map(|f| format!(" — \"{}\"", echo(f, ECHO_CHARS)))

@@ -69,26 +69,27 @@ pub(crate) async fn run(args: RunArgs, mut registry: Registry) -> anyhow::Result
         None => TaskId::new(args.task.clone().unwrap_or_else(|| default_task_id(seed))),
     };
     let dir = run_dir(&cfg, &task);
+    // The person's approver: `[approval]`, or the one a calibrated approver asks.
+    let (person, person_keys) = asked_approver(&cfg);
     // The terminal reviewer's pictures go in the run directory (review/) unless the stack
     // file says where.
-    let terminal = cfg.slot(Slot::Approval).kind == "terminal";
+    let terminal = person == "terminal";
     if let Some(d) = &dir
         && terminal
-        && !cfg.slot(Slot::Approval).keys.contains_key("overlay_dir")
+        && !person_keys.contains_key("overlay_dir")
     {
-        let mut keys = cfg.slot(Slot::Approval).keys.clone();
         let review = std::path::absolute(d.join("review")).unwrap_or_else(|_| d.join("review"));
-        keys.insert(
-            "overlay_dir".into(),
+        set_asked_key(
+            &mut cfg,
+            "overlay_dir",
             toml::Value::String(review.to_string_lossy().into_owned()),
         );
-        cfg.set_slot(Slot::Approval, "terminal", keys);
     }
-    let web = cfg.slot(Slot::Approval).kind == "web";
+    let web = person == "web";
     let console = (args.ui || web).then(ace_console::Console::new);
     let console_opts = match &console {
         Some(_) => Some(crate::console::options(
-            web.then(|| &cfg.slot(Slot::Approval).keys),
+            web.then_some(&person_keys),
             &args.serve,
         )?),
         None => None,
@@ -354,4 +355,36 @@ fn print_summary(s: &RunSummary, out: &impl Fn(String)) {
         .map(|(k, v)| format!("{k} {:.2}s", v.as_secs_f64()))
         .collect();
     out(format!("stages     {}", stages.join(", ")));
+}
+
+/// The kind and keys of the approver that asks a person: `[approval]` itself, or for
+/// `kind = "calibrated"` its `[approval.ask]` table.
+fn asked_approver(cfg: &ace_core::StackConfig) -> (String, toml::Table) {
+    let slot = cfg.slot(Slot::Approval);
+    if slot.kind == ace_core::approve::CALIBRATED
+        && let Some(toml::Value::Table(ask)) = slot.keys.get("ask")
+    {
+        let mut keys = ask.clone();
+        let kind = match keys.remove("kind") {
+            Some(toml::Value::String(k)) => k,
+            _ => String::new(),
+        };
+        return (kind, keys);
+    }
+    (slot.kind.clone(), slot.keys.clone())
+}
+
+/// Sets `key` on the approver that asks a person (see [`asked_approver`]).
+fn set_asked_key(cfg: &mut ace_core::StackConfig, key: &str, value: toml::Value) {
+    let slot = cfg.slot(Slot::Approval);
+    let (kind, mut keys) = (slot.kind.clone(), slot.keys.clone());
+    match keys.get_mut("ask") {
+        Some(toml::Value::Table(ask)) if kind == ace_core::approve::CALIBRATED => {
+            ask.insert(key.into(), value);
+        }
+        _ => {
+            keys.insert(key.into(), value);
+        }
+    }
+    cfg.set_slot(Slot::Approval, kind, keys);
 }
