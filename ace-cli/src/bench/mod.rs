@@ -9,6 +9,7 @@ mod html;
 pub mod probe;
 mod report;
 pub mod score;
+mod sweep;
 pub mod tasks;
 pub mod trial;
 
@@ -39,9 +40,27 @@ pub(crate) struct BenchArgs {
     /// Seed of the whole run (each trial's layout, phrasing and noise derive from it).
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
-    /// Override `[approval] kind`: `auto` (no human) or `oracle` (simulated human).
+    /// Override `[approval] kind`: `auto` (no human), `oracle` (simulated human), or
+    /// `calibrated` (the simulated human asked only below `--approval-threshold`).
     #[arg(long)]
     pub(crate) approval: Option<String>,
+    /// With `--approval calibrated` or `--sweep`: the fit file from `ace approval fit`
+    /// (without one, the estimate is the grounder's score).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) approval_fit: Option<PathBuf>,
+    /// With `--approval calibrated`: the threshold (default: the fit's own).
+    #[arg(long, value_name = "P")]
+    pub(crate) approval_threshold: Option<f64>,
+    /// The approval-efficiency curve: run the bench once per point, each `auto` (never ask),
+    /// `oracle` (always ask) or a threshold for the calibrated approver asking the oracle;
+    /// reports SR / GA against the fraction of reviews a person was asked about.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "POINTS",
+        conflicts_with_all = ["approval", "report"]
+    )]
+    pub(crate) sweep: Vec<String>,
     /// The phrasing bank (default: `bench/phrasings.toml` beside the stack file, as in
     /// `configs/`).
     #[arg(long)]
@@ -71,8 +90,14 @@ pub(crate) struct BenchArgs {
 
 fn bench_config(args: &BenchArgs, registry: &Registry) -> anyhow::Result<StackConfig> {
     let mut cfg = crate::cli::load_config(&args.config, registry)?;
-    if let Some(kind) = &args.approval {
-        cfg.set_slot(Slot::Approval, kind.clone(), toml::Table::new());
+    match args.approval.as_deref() {
+        Some(ace_core::approve::CALIBRATED) => cfg.set_slot(
+            Slot::Approval,
+            ace_core::approve::CALIBRATED,
+            calibrated_keys(args)?,
+        ),
+        Some(kind) => cfg.set_slot(Slot::Approval, kind, toml::Table::new()),
+        None => {}
     }
     // Thousands of masks per run are not worth a PNG each, unless a report shows them: then
     // each trial keeps a run directory under the report's trials/.
@@ -92,6 +117,27 @@ fn bench_config(args: &BenchArgs, registry: &Registry) -> anyhow::Result<StackCo
     Ok(cfg)
 }
 
+/// `[approval]` keys of the calibrated approver the bench runs: the simulated human asked,
+/// the fit and threshold from the command line.
+fn calibrated_keys(args: &BenchArgs) -> anyhow::Result<toml::Table> {
+    let mut keys = toml::Table::new();
+    let mut ask = toml::Table::new();
+    ask.insert("kind".into(), toml::Value::String("oracle".into()));
+    keys.insert("ask".into(), toml::Value::Table(ask));
+    if let Some(f) = &args.approval_fit {
+        let f =
+            std::path::absolute(f).with_context(|| format!("--approval-fit {}", f.display()))?;
+        keys.insert(
+            "fit".into(),
+            toml::Value::String(f.to_string_lossy().into_owned()),
+        );
+    }
+    if let Some(t) = args.approval_threshold {
+        keys.insert("threshold".into(), toml::Value::Float(t));
+    }
+    Ok(keys)
+}
+
 /// The phrasing bank's path: the one given, else `bench/phrasings.toml` beside the stack file
 /// (so `ace bench` finds it from any directory).
 fn phrasings(args: &BenchArgs) -> PathBuf {
@@ -107,6 +153,20 @@ fn phrasings(args: &BenchArgs) -> PathBuf {
 fn check_args(args: &BenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.trials > 0, "--trials must be at least 1");
     anyhow::ensure!(args.jobs > 0, "--jobs must be at least 1");
+    anyhow::ensure!(
+        args.approval.as_deref() == Some(ace_core::approve::CALIBRATED)
+            || (args.approval_fit.is_none() && args.approval_threshold.is_none())
+            || !args.sweep.is_empty(),
+        "--approval-fit and --approval-threshold go with --approval calibrated or --sweep"
+    );
+    for p in &args.sweep {
+        anyhow::ensure!(
+            p == "auto"
+                || p == "oracle"
+                || p.parse::<f64>().is_ok_and(|t| (0.0..=1.0).contains(&t)),
+            "--sweep {p}: give `auto`, `oracle` or a threshold in [0, 1]"
+        );
+    }
     if let Some(kind) = &args.approval {
         anyhow::ensure!(
             kind != "terminal" && kind != "web",
@@ -168,53 +228,14 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
         println!("{}", serde_json::to_string(&rec?)?);
         return Ok(ExitCode::SUCCESS);
     }
-    let bar = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(args.trials as u64)
+    if !args.sweep.is_empty() {
+        return sweep::run(&args, &registry, &bank, &engine, &children, &caught).await;
+    }
+    let Some(records) =
+        run_trials(&args, &cfg, &registry, &bank, &engine, &children, &caught).await?
+    else {
+        return Ok(interrupted().unwrap_or(ExitCode::FAILURE));
     };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} {task} [{bar:30}] {pos}/{len} trials, {elapsed} elapsed, ETA {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_message(format!("{:?}", args.task));
-    let records: Vec<TrialRecord> = if args.jobs <= 1 {
-        let mut out = Vec::new();
-        for i in 0..args.trials {
-            let ep = bank::draw(&bank, args.task, args.seed, i);
-            let rec = trial::run_trial(
-                &cfg,
-                &registry,
-                args.task,
-                i,
-                &ep,
-                &engine,
-                args.score_tracker,
-            )
-            .await;
-            if let Some(code) = interrupted() {
-                bar.finish_and_clear();
-                return Ok(code);
-            }
-            out.push(rec.with_context(|| format!("trial {i}"))?);
-            bar.inc(1);
-        }
-        out
-    } else {
-        let (a, b, c) = (args.clone(), bar.clone(), caught.clone());
-        let r = tokio::task::spawn_blocking(move || parallel(&a, &b, &children, &c))
-            .await
-            .context("the trial runner failed")?;
-        if let Some(code) = interrupted() {
-            bar.finish_and_clear();
-            return Ok(code);
-        }
-        r?
-    };
-    bar.finish_and_clear();
     let noise = cfg
         .slot(Slot::Grounder)
         .keys
@@ -263,16 +284,76 @@ pub(crate) async fn bench(args: BenchArgs, registry: Registry) -> anyhow::Result
         }
     }
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&json)?;
-        if json_to_stdout {
-            println!("{text}");
-        } else {
-            std::fs::write(path, text)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            println!("records: {}", path.display());
-        }
+        write_json(path, &json, "records")?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--json PATH`: the document to the file (saying where, as `what: PATH`), or with `-` to
+/// stdout alone.
+fn write_json(path: &std::path::Path, json: &serde_json::Value, what: &str) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(json)?;
+    if path == std::path::Path::new("-") {
+        println!("{text}");
+    } else {
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        println!("{what}: {}", path.display());
+    }
+    Ok(())
+}
+
+/// Runs the trials of one bench (in this process, or `--jobs` child processes); `None` when
+/// a signal interrupted them.
+async fn run_trials(
+    args: &BenchArgs,
+    cfg: &StackConfig,
+    registry: &Registry,
+    bank: &Bank,
+    engine: &trial::HandleSlot,
+    children: &Children,
+    caught: &crate::signals::Caught,
+) -> anyhow::Result<Option<Vec<TrialRecord>>> {
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(args.trials as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {task} [{bar:30}] {pos}/{len} trials, {elapsed} elapsed, ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!("{:?}", args.task));
+    let records: Vec<TrialRecord> = if args.jobs <= 1 {
+        let mut out = Vec::new();
+        for i in 0..args.trials {
+            let ep = bank::draw(bank, args.task, args.seed, i);
+            let rec =
+                trial::run_trial(cfg, registry, args.task, i, &ep, engine, args.score_tracker)
+                    .await;
+            if caught.signal().is_some() {
+                bar.finish_and_clear();
+                return Ok(None);
+            }
+            out.push(rec.with_context(|| format!("trial {i}"))?);
+            bar.inc(1);
+        }
+        out
+    } else {
+        let (a, b, c, ch) = (args.clone(), bar.clone(), caught.clone(), children.clone());
+        let r = tokio::task::spawn_blocking(move || parallel(&a, &b, &ch, &c))
+            .await
+            .context("the trial runner failed")?;
+        if caught.signal().is_some() {
+            bar.finish_and_clear();
+            return Ok(None);
+        }
+        r?
+    };
+    bar.finish_and_clear();
+    Ok(Some(records))
 }
 
 /// `ace report`: one page comparing bench runs from their `--json` files (each run a row and a
@@ -391,6 +472,12 @@ fn parallel(
                         .arg(i.to_string());
                     if let Some(a) = &args.approval {
                         cmd.arg("--approval").arg(a);
+                    }
+                    if let Some(f) = &args.approval_fit {
+                        cmd.arg("--approval-fit").arg(f);
+                    }
+                    if let Some(t) = args.approval_threshold {
+                        cmd.arg("--approval-threshold").arg(t.to_string());
                     }
                     if args.score_tracker {
                         cmd.arg("--score-tracker");

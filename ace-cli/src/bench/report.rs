@@ -24,6 +24,12 @@ pub struct Aggregate {
     pub step_grounding_accuracy: f64,
     /// Reviews answered per executed step.
     pub approvals_per_step: f64,
+    /// The fraction of review rounds a (simulated) person was asked about, with its Wilson
+    /// 95 % interval over the rounds (rounds of one episode are not independent: read it as
+    /// a guide).
+    pub asked_fraction: (f64, f64, f64),
+    /// Review rounds in all.
+    pub reviews: usize,
     /// Episodes with at least one revision.
     pub replanning_rate: f64,
     /// Mean grasp retries per episode.
@@ -127,6 +133,11 @@ pub fn aggregate(task: Task, r: &[TrialRecord]) -> Aggregate {
             .map(|t| (t.approvals + t.corrections + t.rejections) as f64)
             .sum::<f64>()
             / steps as f64,
+        asked_fraction: rate(
+            r.iter().map(|t| t.reviews_asked as usize).sum(),
+            r.iter().map(|t| t.reviews as usize).sum(),
+        ),
+        reviews: r.iter().map(|t| t.reviews as usize).sum(),
         replanning_rate: r.iter().filter(|t| t.replans > 0).count() as f64 / nf,
         retries_per_episode: r.iter().map(|t| t.retries as f64).sum::<f64>() / nf,
         wall_s_per_episode: r.iter().map(|t| t.wall_s).sum::<f64>() / nf,
@@ -181,8 +192,8 @@ pub fn markdown(
         }
     }
     s.push_str(&format!(
-        "\n{} trials, approval `{approval}`, grounder noise {noise}\nstep grounding accuracy {:.1} %, reviews per step {:.2}, replanning rate {:.0} %, retries per episode {:.2}, wall {:.1} s per episode\n",
-        a.n, a.step_grounding_accuracy * 100.0, a.approvals_per_step, a.replanning_rate * 100.0, a.retries_per_episode, a.wall_s_per_episode
+        "\n{} trials, approval `{approval}`, grounder noise {noise}\nstep grounding accuracy {:.1} %, reviews per step {:.2} (a person asked about {:.0} % of {} review rounds), replanning rate {:.0} %, retries per episode {:.2}, wall {:.1} s per episode\n",
+        a.n, a.step_grounding_accuracy * 100.0, a.approvals_per_step, a.asked_fraction.0 * 100.0, a.reviews, a.replanning_rate * 100.0, a.retries_per_episode, a.wall_s_per_episode
     ));
     let v = &a.verifier;
     s.push_str(&format!(

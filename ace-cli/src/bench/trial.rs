@@ -85,6 +85,12 @@ pub struct TrialRecord {
     pub corrections: u32,
     /// Rejections by the reviewer.
     pub rejections: u32,
+    /// Review rounds in all (approved without asking or not).
+    #[serde(default)]
+    pub reviews: u32,
+    /// Of those, the ones the (simulated) person was asked about.
+    #[serde(default)]
+    pub reviews_asked: u32,
     /// Workflow revisions.
     pub replans: u32,
     /// Grasp retries.
@@ -393,6 +399,8 @@ pub async fn run_trial(
         approvals: s.map_or(0, |s| s.approvals),
         corrections: s.map_or(0, |s| s.corrections),
         rejections: s.map_or(0, |s| s.rejections),
+        reviews: s.map_or(0, |s| s.reviews),
+        reviews_asked: s.map_or(0, |s| s.reviews_asked),
         replans: s.map_or(0, |s| s.replans),
         retries: s.map_or(0, |s| s.retries),
         steps: s.map_or(0, |s| s.steps_planned),
