@@ -131,6 +131,17 @@ struct Buffer {
     task_index: Vec<i64>,
 }
 
+impl Buffer {
+    /// An empty episode buffer for `images` image features.
+    fn for_images(images: usize) -> Self {
+        Buffer {
+            png: vec![Vec::new(); images],
+            hists: vec![Vec::new(); images],
+            ..Buffer::default()
+        }
+    }
+}
+
 /// Writes a LeRobot v3.0 dataset with images stored in the data files (LeRobot's
 /// `use_videos=False` layout): no video codec is involved and every frame is lossless.
 pub struct DatasetWriter {
@@ -318,11 +329,7 @@ impl DatasetWriter {
             ));
         }
         fs::create_dir_all(&root).map_err(|e| io_err(&root, "create the directory", e))?;
-        let buf = Buffer {
-            png: vec![Vec::new(); spec.images.len()],
-            hists: vec![Vec::new(); spec.images.len()],
-            ..Buffer::default()
-        };
+        let buf = Buffer::for_images(spec.images.len());
         Ok(DatasetWriter {
             root,
             spec,
@@ -425,12 +432,7 @@ impl DatasetWriter {
 
     /// Drops the frames of the episode being recorded (a failed demonstration).
     pub fn discard_episode(&mut self) {
-        let images = self.spec.images.len();
-        self.buf = Buffer {
-            png: vec![Vec::new(); images],
-            hists: vec![Vec::new(); images],
-            ..Buffer::default()
-        };
+        self.buf = Buffer::for_images(self.spec.images.len());
         // Tasks no saved episode uses are dropped too.
         let used: std::collections::BTreeSet<&String> =
             self.episodes.iter().flat_map(|e| &e.tasks).collect();
@@ -567,11 +569,7 @@ impl DatasetWriter {
             to: from + len as u64,
             stats,
         });
-        self.buf = Buffer {
-            png: vec![Vec::new(); self.spec.images.len()],
-            hists: vec![Vec::new(); self.spec.images.len()],
-            ..Buffer::default()
-        };
+        self.buf = Buffer::for_images(self.spec.images.len());
         self.write_meta()?;
         Ok(SavedEpisode {
             index,
