@@ -169,16 +169,7 @@ fn bad_frames_are_refused_and_nothing_is_overwritten() {
     assert_eq!(DatasetReader::open(&root).unwrap().info().total_frames, 2);
 }
 
-/// The LeRobot venv's python: `ACE_LEROBOT_PYTHON`, else the one `tools/setup-lerobot.sh`
-/// links at `<repo>/.lerobot-venv`.
-fn lerobot_python() -> Option<std::path::PathBuf> {
-    let p = std::env::var_os("ACE_LEROBOT_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../.lerobot-venv/bin/python")
-        });
-    p.exists().then_some(p)
-}
+use ace_testkit::lerobot_python;
 
 #[test]
 fn lerobot_reads_what_is_written() {

@@ -44,12 +44,7 @@ macro_rules! args {
     ($($a:expr),* $(,)?) => { &[$(std::ffi::OsStr::new(&$a)),*] };
 }
 
-fn lerobot_python() -> Option<PathBuf> {
-    let p = std::env::var_os("ACE_LEROBOT_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| root().join(".lerobot-venv/bin/python"));
-    p.exists().then_some(p)
-}
+use ace_testkit::lerobot_python;
 
 #[test]
 fn simulated_demonstrations_are_a_dataset_lerobot_reads() {

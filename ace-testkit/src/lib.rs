@@ -113,3 +113,15 @@ pub fn register(r: &mut Registry) {
         Ok(Box::new(ScriptedApprover::new(Some(world(ctx)?), [])))
     });
 }
+
+/// The LeRobot venv's python for tests that check files with LeRobot itself:
+/// `ACE_LEROBOT_PYTHON`, else the one `tools/setup-lerobot.sh` links at `<repo>/.lerobot-venv`;
+/// `None` when neither exists (the caller says it skipped).
+pub fn lerobot_python() -> Option<std::path::PathBuf> {
+    let p = std::env::var_os("ACE_LEROBOT_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.lerobot-venv/bin/python")
+        });
+    p.exists().then_some(p)
+}
