@@ -116,6 +116,7 @@ async fn misplaced_repairs_the_mask_from_where_the_object_is_now() {
         cfg(),
     );
     let mut engine = Engine::new(stack);
+    let store = engine.store();
     let mut events = engine.subscribe();
     let s = engine.run(TaskId::new("misplaced"), "x").await.unwrap();
     assert!(s.success(), "{:?}", s.status);
@@ -143,6 +144,24 @@ async fn misplaced_repairs_the_mask_from_where_the_object_is_now() {
     );
     assert_eq!(s.repairs, 1);
     assert!(world.in_zone("cube_5", "slot 2"));
+    // The review of the repair says where its mask came from: the tracker, not a grounder.
+    let records = store.load(&TaskId::new("misplaced")).await.unwrap();
+    let reviewed: Vec<&ace_core::approve::ReviewEvidence> = records
+        .iter()
+        .filter_map(|r| match r {
+            ace_core::Record::Reviewed { evidence, .. } => Some(evidence),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(reviewed.len(), 2);
+    assert!(!reviewed[0].repair && reviewed[0].grounding_score.is_some());
+    assert!(reviewed[1].repair && reviewed[1].grounding_score.is_none());
+    assert!(
+        reviewed[1].tracker_confidence.is_some(),
+        "{:?}",
+        reviewed[1]
+    );
+    assert_eq!(reviewed[1].earlier_failures, 1);
 }
 
 #[tokio::test(start_paused = true)]

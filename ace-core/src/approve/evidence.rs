@@ -20,6 +20,10 @@ pub struct ReviewEvidence {
     pub runner_up_score: Option<f32>,
     /// Whether the mask was re-composed from where the object lies after a failed attempt.
     pub repair: bool,
+    /// For a repair: the tracker's confidence in the region it starts from (`None` when the
+    /// region was re-grounded, or for a first grounding). Journaled for audits and later
+    /// fits; not among [`FEATURES`] yet (the oracle stack's tracker reports a constant).
+    pub tracker_confidence: Option<f32>,
     /// The IoU of the pick region with where memory last saw the object the step names
     /// (`None` when the step names no object memory has seen).
     pub memory_iou: Option<f32>,

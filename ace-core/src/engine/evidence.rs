@@ -61,10 +61,12 @@ pub(super) fn zone_iou(name: &str, now: &BinaryMask, mem: &Memory) -> Option<f32
         .and_then(|m| now.iou(m).ok())
 }
 
-/// A repair re-composes the mask from the tracked region: no grounder scored it.
-pub(super) fn of_repair(goal: &SubGoal, mem: &Memory) -> ReviewEvidence {
+/// A repair re-composes the mask from the tracked region: no grounder scored it; the
+/// tracker's confidence in that region is what there is.
+pub(super) fn of_repair(goal: &SubGoal, tracked: Option<f32>, mem: &Memory) -> ReviewEvidence {
     ReviewEvidence {
         repair: true,
+        tracker_confidence: tracked,
         class: Some(class_of(goal.pick.object_id.as_ref(), &goal.pick.text, mem)),
         ..Default::default()
     }

@@ -26,6 +26,8 @@ pub(crate) struct RepairFrom {
     place_point: PixelPoint,
     object_id: Option<ObjectId>,
     zone: Option<String>,
+    /// The tracker's confidence in `object_region` (`None` when it was re-grounded).
+    tracked_confidence: Option<f32>,
 }
 
 /// What a step attempt measured, beside its outcome.
@@ -184,7 +186,7 @@ impl Run {
                     object_id: r.object_id.or_else(|| goal.pick.object_id.clone()),
                     label: goal.pick.text.clone(),
                     zone: r.zone,
-                    evidence: super::evidence::of_repair(goal, &self.mem),
+                    evidence: super::evidence::of_repair(goal, r.tracked_confidence, &self.mem),
                 }
             }
             None => match self.ground(goal, &frame).await? {
@@ -292,8 +294,8 @@ impl Run {
 
         // Verify.
         let t = Instant::now();
-        let (outcome, region) = if executed.lost {
-            (Outcome::TargetLost, None)
+        let (outcome, region, tracked_confidence) = if executed.lost {
+            (Outcome::TargetLost, None, None)
         } else {
             self.verify(
                 goal,
@@ -322,6 +324,7 @@ impl Run {
                 place_point,
                 object_id,
                 zone,
+                tracked_confidence,
             });
         }
         Ok((outcome, ev))
@@ -466,8 +469,12 @@ impl Run {
         footprint: &BinaryMask,
         object_id: Option<&ObjectId>,
         zone: Option<&str>,
-    ) -> Result<(Outcome, Option<BinaryMask>)> {
+    ) -> Result<(Outcome, Option<BinaryMask>, Option<f32>)> {
         let (frame, track) = self.perception.step().await?;
+        let tracked_confidence = match &track {
+            Track::Visible { mask } => Some(mask.confidence),
+            Track::Lost => None,
+        };
         let region = match track {
             Track::Visible { mask } => Some(mask.pick()),
             Track::Lost => {
@@ -491,7 +498,7 @@ impl Run {
                     pick_iou: 0.0,
                 },
             );
-            return Ok((Outcome::TargetLost, None));
+            return Ok((Outcome::TargetLost, None, None));
         };
         let cfg = &self.parts.config;
         let place_iou = footprint.iou(&region)?;
@@ -544,7 +551,7 @@ impl Run {
                 pick_iou,
             },
         );
-        Ok((outcome, Some(region)))
+        Ok((outcome, Some(region), tracked_confidence))
     }
 }
 
