@@ -81,6 +81,14 @@ const CHROMIUM: Step = Step {
     first_time: "about a minute",
 };
 
+/// ffmpeg: the decoder for LeRobot datasets whose cameras are stored as video (Debian
+/// package).
+const FFMPEG: Step = Step {
+    script: "tools/setup-ffmpeg.sh",
+    what: "ffmpeg (apt), to replay LeRobot datasets stored as video",
+    first_time: "under a minute",
+};
+
 /// Runs the set-up steps, saying what each sets up and how long it may take.
 fn setup(steps: &[Step]) -> Result<(), String> {
     for step in steps {
@@ -98,9 +106,9 @@ fn setup(steps: &[Step]) -> Result<(), String> {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
-        Some("setup") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER, CHROMIUM, LEROBOT]),
+        Some("setup") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER, CHROMIUM, FFMPEG, LEROBOT]),
         Some("api") => api::api(&root(), args.get(1).map(String::as_str) == Some("--bless")),
-        Some("test") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER, CHROMIUM, LEROBOT]).and_then(|()| {
+        Some("test") => setup(&[MUJOCO, ONNXRUNTIME, LLAMA_SERVER, CHROMIUM, FFMPEG, LEROBOT]).and_then(|()| {
             run(cargo()
                 .args(["test", "--workspace", "--all-features"])
                 .args(&args[1..]))
