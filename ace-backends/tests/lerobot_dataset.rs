@@ -236,3 +236,73 @@ episode = 1"#,
         .to_string();
     assert!(e.contains("no feature `observation.images.side`"), "{e}");
 }
+
+/// Frame `i` of episode `e` in `tools/lerobot/make_video_dataset.py`.
+fn video_colour(e: usize, i: usize) -> [i32; 3] {
+    [20 + 9 * i as i32, 200 - 7 * i as i32, 60 + 80 * e as i32]
+}
+
+#[tokio::test]
+async fn a_dataset_lerobot_stored_as_video_replays_frame_for_frame() {
+    use ace_backends::cameras::{ReplayCamera, ReplayConfig};
+    use ace_core::Camera;
+    let Some(python) = lerobot_python() else {
+        eprintln!(
+            "skipped: no LeRobot venv at .lerobot-venv; `cargo xtask setup` (tools/setup-lerobot.sh) makes it"
+        );
+        return;
+    };
+    if Command::new("ffmpeg").arg("-version").output().is_err() {
+        eprintln!("skipped: no ffmpeg; `cargo xtask setup` (tools/setup-ffmpeg.sh) installs it");
+        return;
+    }
+    // LeRobot writes it, with its defaults: AV1 in MP4, both episodes in one file.
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/lerobot/make_video_dataset.py");
+    let out = Command::new(python)
+        .arg(script)
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "LeRobot did not write the dataset:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = DatasetReader::open(&root).unwrap();
+    let key = "observation.images.front";
+    let e = r.images(1, key).unwrap_err().to_string();
+    assert!(e.contains("stored as video"), "{e}");
+    let close = |rgb: &image::RgbImage, want: [i32; 3]| {
+        let n = (rgb.width() * rgb.height()) as i64;
+        let mean: Vec<i64> = (0..3)
+            .map(|c| rgb.pixels().map(|p| p[c] as i64).sum::<i64>() / n)
+            .collect();
+        (0..3).all(|c| (mean[c] as i32 - want[c]).abs() <= 8)
+    };
+    // The second episode starts mid-file: its frames are its own, in order.
+    let frames = r.video_frames(1, key).unwrap();
+    assert_eq!(frames.len(), 20);
+    for (i, (t, rgb)) in frames.iter().enumerate() {
+        assert_eq!((rgb.width(), rgb.height()), (64, 48));
+        assert!((t - i as f64 / 30.0).abs() < 1e-4, "frame {i} at {t}");
+        assert!(close(rgb, video_colour(1, i)), "frame {i} of episode 1");
+    }
+    // The replay camera plays it.
+    let cfg: ReplayConfig =
+        toml::from_str("path = \"ds\"\npace = \"step\"\nat_end = \"error\"").unwrap();
+    let mut cam = ReplayCamera::open(cfg, &root, None).unwrap();
+    for i in 0..12 {
+        let f = cam.capture().await.unwrap();
+        assert!(close(&f.rgb, video_colour(0, i)), "replayed frame {i}");
+    }
+    assert!(
+        cam.capture()
+            .await
+            .unwrap_err()
+            .to_string()
+            .contains("has ended")
+    );
+}

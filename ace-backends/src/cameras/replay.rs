@@ -67,12 +67,20 @@ pub struct ReplayConfig {
 #[derive(Debug)]
 enum Source {
     Recording(Recording),
-    /// One episode of a LeRobot dataset's image stream: timestamps and encoded images.
+    /// One episode of a LeRobot dataset's camera stream: timestamps and images.
     #[cfg(feature = "lerobot-dataset")]
     Dataset {
         what: String,
-        images: Vec<(f64, Vec<u8>)>,
+        images: Vec<(f64, DatasetImage)>,
     },
+}
+
+/// A dataset frame: stored as an image (decoded when it is played), or decoded from video.
+#[cfg(feature = "lerobot-dataset")]
+#[derive(Debug)]
+enum DatasetImage {
+    Encoded(Vec<u8>),
+    Decoded(image::RgbImage),
 }
 
 impl Source {
@@ -104,7 +112,24 @@ impl Source {
                     ))
                 })?,
         };
-        let images = ds.images(config.episode, &key)?;
+        // Image datasets decode frame by frame as they play; a video decodes in one go (a
+        // seek per frame would cost a decoder start each).
+        let images: Vec<(f64, DatasetImage)> = if ds
+            .info()
+            .features
+            .get(&key)
+            .is_some_and(|f| f.dtype == "video")
+        {
+            ds.video_frames(config.episode, &key)?
+                .into_iter()
+                .map(|(t, rgb)| (t, DatasetImage::Decoded(rgb)))
+                .collect()
+        } else {
+            ds.images(config.episode, &key)?
+                .into_iter()
+                .map(|(t, bytes)| (t, DatasetImage::Encoded(bytes)))
+                .collect()
+        };
         if images.is_empty() {
             return Err(Error::config(format!(
                 "{}: episode {} has no frames",
@@ -175,10 +200,13 @@ impl Source {
             Source::Recording(r) => r.load(i),
             #[cfg(feature = "lerobot-dataset")]
             Source::Dataset { what, images } => {
-                let (t, bytes) = &images[i];
-                let rgb = image::load_from_memory(bytes)
-                    .map_err(|e| Error::perception(format!("{what}: frame {i}: {e}")))?
-                    .to_rgb8();
+                let (t, stored) = &images[i];
+                let rgb = match stored {
+                    DatasetImage::Encoded(bytes) => image::load_from_memory(bytes)
+                        .map_err(|e| Error::perception(format!("{what}: frame {i}: {e}")))?
+                        .to_rgb8(),
+                    DatasetImage::Decoded(rgb) => rgb.clone(),
+                };
                 let mut f = Frame::from_rgb("replay", i as u64, rgb);
                 f.timestamp = std::time::Duration::from_secs_f64(t.max(0.0));
                 Ok(f)

@@ -11,11 +11,15 @@
 //! - `data/chunk-CCC/file-FFF.parquet`: the frames; images as `struct<bytes, path>` holding
 //!   PNGs (LeRobot's `use_videos=False` layout, no video codec).
 //!
+//! The reader also replays datasets LeRobot wrote with its default `use_videos=True`
+//! (`videos/<camera>/chunk-CCC/file-FFF.mp4`, decoded by the `ffmpeg` program, `video.rs`).
+//!
 //! Parquet and Arrow are the Apache `parquet` / `arrow` crates (Snappy compression).
 
 mod info;
 mod reader;
 mod stats;
+mod video;
 mod writer;
 
 pub use info::{Feature, Features, Info};

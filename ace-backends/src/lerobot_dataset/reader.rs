@@ -34,6 +34,8 @@ pub struct DatasetReader {
     root: PathBuf,
     info: Info,
     episodes: Vec<EpisodeEntry>,
+    /// The episodes table's files (for the per-camera video columns, read when asked).
+    episode_files: Vec<PathBuf>,
 }
 
 fn bad(root: &Path, what: impl std::fmt::Display) -> Error {
@@ -113,7 +115,7 @@ impl DatasetReader {
             .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
             .collect();
         files.sort();
-        for f in files {
+        for f in &files {
             let cols = [
                 "episode_index",
                 "length",
@@ -123,19 +125,19 @@ impl DatasetReader {
                 "dataset_to_index",
                 "tasks",
             ];
-            for b in read_columns(&f, &cols)? {
+            for b in read_columns(f, &cols)? {
                 let [idx, len, chunk, file, from, to] =
-                    [0, 1, 2, 3, 4, 5].map(|i| int_column(&b, cols[i], &f));
+                    [0, 1, 2, 3, 4, 5].map(|i| int_column(&b, cols[i], f));
                 let (idx, len, chunk, file, from, to) = (idx?, len?, chunk?, file?, from?, to?);
                 let tasks = b
                     .column_by_name("tasks")
                     .and_then(|c| c.as_list_opt::<i32>())
-                    .ok_or_else(|| bad(&f, "`tasks` is not a list of strings"))?;
+                    .ok_or_else(|| bad(f, "`tasks` is not a list of strings"))?;
                 for i in 0..b.num_rows() {
                     let t = tasks.value(i);
                     let texts = t
                         .as_string_opt::<i32>()
-                        .ok_or_else(|| bad(&f, "`tasks` is not a list of strings"))?;
+                        .ok_or_else(|| bad(f, "`tasks` is not a list of strings"))?;
                     episodes.push(EpisodeEntry {
                         index: idx[i],
                         length: len[i],
@@ -153,6 +155,7 @@ impl DatasetReader {
             root,
             info,
             episodes,
+            episode_files: files,
         })
     }
 
@@ -230,15 +233,14 @@ impl DatasetReader {
     /// over every frame of `episode`.
     ///
     /// # Errors
-    /// `Unsupported` for a feature stored as video (the MP4 files need a video decoder, which
-    /// this build does not link); `Config` for a missing feature.
+    /// `Unsupported` for a feature stored as video (its frames are no images to hand out
+    /// encoded: [`DatasetReader::video_frames`] decodes them); `Config` for a missing feature.
     pub fn images(&self, episode: u64, key: &str) -> Result<Vec<(f64, Vec<u8>)>> {
         match self.info.features.get(key).map(|f| f.dtype.as_str()) {
             Some("image") => {}
             Some("video") => {
                 return Err(Error::unsupported(format!(
-                    "{}: `{key}` is stored as video; ace reads image datasets (LeRobot's \
-                     `use_videos=False`, what `ace record` writes), not MP4 streams",
+                    "{}: `{key}` is stored as video: `DatasetReader::video_frames` decodes it",
                     self.root.display()
                 )));
             }
@@ -282,5 +284,87 @@ impl DatasetReader {
             }
         }
         Ok(out)
+    }
+
+    /// The frames of a camera stored as video (LeRobot's `use_videos=True`) over every frame
+    /// of `episode`, decoded to RGB, with each frame's timestamp within the episode.
+    ///
+    /// # Errors
+    /// `Config` when the feature is no video, the episodes table lacks its video columns, or
+    /// the file decodes to another number of frames than the episode has; `Unsupported` when
+    /// the `ffmpeg` program is missing.
+    pub fn video_frames(&self, episode: u64, key: &str) -> Result<Vec<(f64, image::RgbImage)>> {
+        let feature = self
+            .info
+            .features
+            .get(key)
+            .filter(|f| f.dtype == "video")
+            .ok_or_else(|| bad(&self.root, format!("`{key}` is not a video feature")))?;
+        // LeRobot's image shapes are (height, width, channels).
+        let (height, width) = match feature.shape.as_slice() {
+            [h, w, 3] => (*h as u32, *w as u32),
+            other => {
+                return Err(bad(
+                    &self.root,
+                    format!("`{key}` has shape {other:?}, not (height, width, 3)"),
+                ));
+            }
+        };
+        let (chunk, file, from_s) = self.video_span(episode, key)?;
+        let pattern = self.info.video_path.as_deref().ok_or_else(|| {
+            bad(
+                &self.root,
+                "meta/info.json has video features but no `video_path`",
+            )
+        })?;
+        let rel = pattern
+            .replace("{video_key}", key)
+            .replace("{chunk_index:03d}", &format!("{chunk:03}"))
+            .replace("{file_index:03d}", &format!("{file:03}"));
+        let times: Vec<f64> = self
+            .episode_rows(episode, &["timestamp"])?
+            .iter()
+            .map(|b| {
+                b.column_by_name("timestamp")
+                    .and_then(|c| c.as_primitive_opt::<Float32Type>())
+                    .map(|t| t.values().iter().map(|v| *v as f64).collect::<Vec<_>>())
+                    .ok_or_else(|| bad(&self.root, "`timestamp` is not float32"))
+            })
+            .collect::<Result<Vec<_>>>()?
+            .concat();
+        let frames =
+            super::video::decode(&self.root.join(rel), from_s, times.len(), (width, height))?;
+        Ok(times.into_iter().zip(frames).collect())
+    }
+
+    /// Where `episode` of camera `key` lies in the videos: chunk, file and start (seconds).
+    fn video_span(&self, episode: u64, key: &str) -> Result<(u64, u64, f64)> {
+        let cols = [
+            "episode_index".to_string(),
+            format!("videos/{key}/chunk_index"),
+            format!("videos/{key}/file_index"),
+            format!("videos/{key}/from_timestamp"),
+        ];
+        let names: Vec<&str> = cols.iter().map(String::as_str).collect();
+        for f in &self.episode_files {
+            for b in read_columns(f, &names)? {
+                let idx = int_column(&b, &cols[0], f)?;
+                let Some(row) = idx.iter().position(|i| *i == episode) else {
+                    continue;
+                };
+                let chunk = int_column(&b, &cols[1], f)?[row];
+                let file = int_column(&b, &cols[2], f)?[row];
+                let from = b
+                    .column_by_name(&cols[3])
+                    .and_then(|c| c.as_primitive_opt::<arrow_array::types::Float64Type>())
+                    .ok_or_else(|| bad(f, format!("`{}` is not float64", cols[3])))?
+                    .value(row);
+                return Ok((chunk, file, from));
+            }
+        }
+        Err(bad(
+            &self.root,
+            format!("no episode {episode} in the episodes table"),
+        ))
     }
 }
