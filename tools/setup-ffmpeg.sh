@@ -9,17 +9,5 @@ set -euo pipefail
 if command -v ffmpeg >/dev/null; then
     exit 0
 fi
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then
-    if command -v sudo >/dev/null; then
-        SUDO="sudo"
-    else
-        echo "setup-ffmpeg: ffmpeg is missing and installing it needs root: apt-get install ffmpeg" >&2
-        exit 1
-    fi
-fi
-echo "setup-ffmpeg: installing ffmpeg (apt)" >&2
-export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get install -y --no-install-recommends ffmpeg >/dev/null \
-    || { $SUDO apt-get update >/dev/null && $SUDO apt-get install -y --no-install-recommends ffmpeg >/dev/null; }
+bash "$(dirname "$0")/apt-install.sh" setup-ffmpeg ffmpeg
 command -v ffmpeg >/dev/null
