@@ -13,7 +13,7 @@ use std::sync::{Arc, Mutex};
 
 use serde::de::DeserializeOwned;
 
-use crate::approve::{AutoApprover, CALIBRATED, CalibratedApprover, CalibratedConfig};
+use crate::approve::{AutoApprover, CALIBRATED, CalibratedApprover, CalibratedConfig, Estimator};
 use crate::config::{EngineConfig, Slot, SlotConfig, StackConfig};
 use crate::error::{Error, Result};
 use crate::memory::{InMemoryStore, RunDirStore};
@@ -113,6 +113,14 @@ impl<T> std::fmt::Debug for SharedKey<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "SharedKey({})", self.name)
     }
+}
+
+/// What `[approval] kind = "calibrated"` builds around: the approver it asks, and how it
+/// estimates and decides.
+struct CalibratedPlan {
+    ask: SlotConfig,
+    estimator: Estimator,
+    threshold: Option<f64>,
 }
 
 pub(crate) type Factory<T> =
@@ -360,7 +368,7 @@ impl Registry {
         let mut r = Registry::empty();
         r.approver("auto", |_: NoKeys, _| Ok(Box::new(AutoApprover)));
         // Wraps the approver of `[approval.ask]`, which only the registry can build: `build`
-        // builds it (`build_calibrated`); this entry lists the kind and checks its keys.
+        // builds it (`calibrated_plan`); this entry lists the kind and checks its keys.
         r.approver(CALIBRATED, |_: CalibratedConfig, _| {
             Err(Error::unexpected(
                 "a calibrated approver is built by Registry::build, around its [approval.ask]",
@@ -419,8 +427,8 @@ impl Registry {
     pub fn validate(&self, cfg: &StackConfig) -> Result<()> {
         for slot in &cfg.slots {
             self.check_slot(slot)?;
-            if let Some(inner) = self.calibrated_inner(slot, &cfg.base_dir)? {
-                self.check_slot(&inner)?;
+            if let Some(plan) = self.calibrated_plan(slot, &cfg.base_dir)? {
+                self.check_slot(&plan.ask)?;
             }
         }
         for rule in &self.rules {
@@ -448,42 +456,44 @@ impl Registry {
             cfg.slots.iter().partition(|s| provides(s));
         let mut parts = Parts::default();
         for s in first.into_iter().chain(rest) {
-            match self.calibrated_inner(s, &cfg.base_dir)? {
-                Some(inner) => parts.approver = Some(self.build_calibrated(s, &inner, ctx)?),
+            match self.calibrated_plan(s, &cfg.base_dir)? {
+                Some(p) => {
+                    let asked = self.build_approver(&p.ask, ctx)?;
+                    parts.approver = Some(Box::new(CalibratedApprover::new(
+                        asked,
+                        p.estimator,
+                        p.threshold,
+                    )));
+                }
                 None => self.build_into(&mut parts, s, ctx)?,
             }
         }
         Ok(parts.finish(cfg.engine.clone()))
     }
 
-    /// For `[approval] kind = "calibrated"`, the slot config of the approver it asks
-    /// (`[approval.ask]`), after checking the calibrated keys (the fit file included).
-    fn calibrated_inner(&self, slot: &SlotConfig, base_dir: &Path) -> Result<Option<SlotConfig>> {
+    /// For `[approval] kind = "calibrated"`: the approver it asks (`[approval.ask]`), its
+    /// estimator and threshold, after checking the calibrated keys (the fit file included).
+    fn calibrated_plan(
+        &self,
+        slot: &SlotConfig,
+        base_dir: &Path,
+    ) -> Result<Option<CalibratedPlan>> {
         if slot.slot != Slot::Approval || slot.kind != CALIBRATED {
             return Ok(None);
         }
         let c: CalibratedConfig = slot.decode()?;
-        CalibratedApprover::plan(&c, |p| base_dir.join(p))
+        let (estimator, threshold) = CalibratedApprover::plan(&c, |p| base_dir.join(p))
             .map_err(|e| Error::config(format!("{}: [approval]: {}", slot.source, e.message())))?;
         let (kind, keys) = c.ask_slot()?;
-        Ok(Some(SlotConfig {
-            slot: Slot::Approval,
-            kind,
-            keys,
-            source: format!("{} ([approval.ask])", slot.source),
+        Ok(Some(CalibratedPlan {
+            ask: SlotConfig {
+                slot: Slot::Approval,
+                kind,
+                keys,
+                source: format!("{} ([approval.ask])", slot.source),
+            },
+            estimator,
+            threshold,
         }))
-    }
-
-    fn build_calibrated(
-        &self,
-        slot: &SlotConfig,
-        inner: &SlotConfig,
-        ctx: &BuildContext,
-    ) -> Result<Box<dyn Approver>> {
-        let c: CalibratedConfig = slot.decode()?;
-        let asked = self.build_approver(inner, ctx)?;
-        Ok(Box::new(CalibratedApprover::from_config(&c, asked, |p| {
-            ctx.resolve(p)
-        })?))
     }
 }

@@ -107,16 +107,6 @@ impl CalibratedApprover {
         }
     }
 
-    /// From its config (the fit file resolved by `resolve`) and the built inner approver.
-    pub fn from_config(
-        cfg: &CalibratedConfig,
-        inner: Box<dyn Approver>,
-        resolve: impl Fn(&std::path::Path) -> PathBuf,
-    ) -> Result<Self> {
-        let (estimator, threshold) = Self::plan(cfg, resolve)?;
-        Ok(CalibratedApprover::new(inner, estimator, threshold))
-    }
-
     /// The estimator and threshold a config asks for, or a config error saying what is
     /// missing (checked by `ace check` too).
     pub fn plan(
