@@ -362,14 +362,11 @@ fn print_summary(s: &RunSummary, out: &impl Fn(String)) {
 fn asked_approver(cfg: &ace_core::StackConfig) -> (String, toml::Table) {
     let slot = cfg.slot(Slot::Approval);
     if slot.kind == ace_core::approve::CALIBRATED
-        && let Some(toml::Value::Table(ask)) = slot.keys.get("ask")
+        && let Ok(ask) = slot
+            .decode::<ace_core::approve::CalibratedConfig>()
+            .and_then(|c| c.ask_slot())
     {
-        let mut keys = ask.clone();
-        let kind = match keys.remove("kind") {
-            Some(toml::Value::String(k)) => k,
-            _ => String::new(),
-        };
-        return (kind, keys);
+        return ask;
     }
     (slot.kind.clone(), slot.keys.clone())
 }

@@ -8,6 +8,7 @@ use crate::memory::Memory;
 use crate::outcome::Outcome;
 use crate::traits::Candidate;
 use crate::workflow::{PlaceSpec, SubGoal};
+use crate::zone::same_zone;
 
 /// What grounding `chosen` among `scores` (every candidate's score, the chosen one's among
 /// them) tells, against memory as it was before this grounding.
@@ -48,15 +49,10 @@ pub(super) fn of_grounding(
 /// The IoU of zone `name`'s region as grounded now with where memory located it (at the
 /// survey): two groundings of one place that disagree say one of them is wrong.
 pub(super) fn zone_iou(name: &str, now: &BinaryMask, mem: &Memory) -> Option<f32> {
-    let key = |s: &str| {
-        s.trim_start_matches("the ")
-            .replace(['_', ' '], "")
-            .to_lowercase()
-    };
     mem.objects
         .values()
         .filter(|o| o.is_zone())
-        .find(|o| key(&o.name) == key(name) || key(o.id.as_str()) == key(name))
+        .find(|o| same_zone(&o.name, name) || same_zone(o.id.as_str(), name))
         .and_then(|o| o.last_mask.as_ref())
         .and_then(|m| now.iou(m).ok())
 }
