@@ -1,12 +1,13 @@
 //! Calibrated auto-approval from the command line: `ace approval fit` on journals, and the
 //! approval-efficiency curve of `ace bench --sweep` on the noisy-grounder stack in MuJoCo.
 
+#[macro_use]
 mod common;
 
 use ace_core::approve::{ApprovalFit, ReviewEvidence};
 use ace_core::memory::RunDirStore;
 use ace_core::{MemoryStore, Outcome, Record, StepReport, TaskId};
-use common::ace;
+use common::{ace, ace_json};
 
 /// Journals of `tasks` tasks with one review each: contested groundings (two candidates)
 /// fail unless `i % 5 == 0`, the others succeed.
@@ -69,19 +70,16 @@ async fn approval_fit_learns_from_journals_and_refuses_too_few() {
     let runs = dir.path().join("runs");
     journals(&runs, 240).await;
     let fit = dir.path().join("fit.json");
-    let out = ace()
-        .args(["approval", "fit", "--target-risk", "0.1", "--json", "--out"])
-        .arg(&fit)
-        .arg(&runs)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let v = ace_json(args![
+        "approval",
+        "fit",
+        "--target-risk",
+        "0.1",
+        "--json",
+        "--out",
+        fit,
+        runs
+    ]);
     assert_eq!(v["journals"], 240);
     assert_eq!(v["samples"], 240);
     let t = v["threshold"].as_f64().expect("a threshold meets 10 %");

@@ -3,6 +3,7 @@
 //! pair on the pty bus simulator recorded at 30 Hz.
 #![cfg(feature = "record")]
 
+#[macro_use]
 mod common;
 #[cfg(all(feature = "so101", feature = "remote", feature = "tabletop"))]
 #[path = "../../ace-backends/tests/so101_sim/mod.rs"]
@@ -11,7 +12,7 @@ mod so101_sim;
 use std::path::{Path, PathBuf};
 
 use ace_backends::lerobot_dataset::DatasetReader;
-use common::{ace, root, variant_of};
+use common::{ace, ace_json, root, variant_of};
 
 fn temp(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(common::fresh(&format!("ace-record-{tag}")));
@@ -25,23 +26,6 @@ fn labels(root: &Path) -> Vec<serde_json::Value> {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect()
-}
-
-/// Runs `ace` with `args`; asserts it succeeded and returns its one-line JSON summary.
-fn ace_json(args: &[&std::ffi::OsStr]) -> serde_json::Value {
-    let run = ace().args(args).output().unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
-}
-
-/// `OsStr` arguments from strings and paths alike.
-macro_rules! args {
-    ($($a:expr),* $(,)?) => { &[$(std::ffi::OsStr::new(&$a)),*] };
 }
 
 use ace_testkit::lerobot_python;

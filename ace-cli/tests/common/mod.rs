@@ -126,3 +126,21 @@ pub fn record_table(dir: &std::path::Path, frames: u32) {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["frames"], frames);
 }
+
+/// Runs `ace` with `args`; asserts it succeeded and returns its one-line JSON summary.
+pub fn ace_json(args: &[&std::ffi::OsStr]) -> serde_json::Value {
+    let run = ace().args(args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
+}
+
+/// `OsStr` arguments from strings and paths alike (for [`ace_json`]; `#[macro_use] mod common;`).
+#[allow(unused_macros)]
+macro_rules! args {
+    ($($a:expr),* $(,)?) => { &[$(std::ffi::OsStr::new(&$a)),*] };
+}
