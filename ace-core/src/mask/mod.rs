@@ -11,6 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, ErrorKind, Result};
 
+mod kernels;
+use kernels::{Pixels, count_where, inter_union, moments};
+
 /// Pixel value of the pick target in a [`GoalMask`].
 pub const PICK_VALUE: u8 = 127;
 /// Pixel value of the place target in a [`GoalMask`].
@@ -203,12 +206,12 @@ impl BinaryMask {
 
     /// Mean pixel position, or `None` when empty.
     pub fn centroid(&self) -> Option<PixelPoint> {
-        centroid_of(&self.data, self.width, |v| v != 0)
+        moments(&self.data, self.width, Pixels::NonZero).centroid()
     }
 
     /// Tight bounding box, or `None` when empty.
     pub fn bbox(&self) -> Option<BBox> {
-        bbox_of(&self.data, self.width, self.height, |v| v != 0)
+        moments(&self.data, self.width, Pixels::NonZero).bbox()
     }
 
     /// Intersection over union with another mask of the same size (0 when both are empty).
@@ -330,126 +333,6 @@ fn ratio(inter: usize, union: usize) -> f32 {
     } else {
         inter as f32 / union as f32
     }
-}
-
-// Counting kernels. A byte counter per 255-byte run cannot overflow, and a u8 fold is the form
-// the compiler turns into byte-wide compares and adds (16 lanes even on baseline x86-64); wider
-// accumulators measured 1.5–8× slower (see docs/benchmarks.md).
-const RUN: usize = 255;
-
-#[inline(always)]
-fn count_where(data: &[u8], pred: impl Fn(u8) -> bool) -> usize {
-    data.chunks(RUN)
-        .map(|c| c.iter().fold(0u8, |a, &p| a.wrapping_add(pred(p) as u8)) as usize)
-        .sum()
-}
-
-#[inline(always)]
-fn inter_union(
-    a: &[u8],
-    b: &[u8],
-    in_a: impl Fn(u8) -> bool,
-    in_b: impl Fn(u8) -> bool,
-) -> (usize, usize) {
-    // Two counters per lane over fixed 32-byte blocks, folded every 255 blocks: measured faster
-    // than the single-counter fold here because both inputs are loaded once per block.
-    const LANES: usize = 32;
-    let mut inter = 0usize;
-    let mut union = 0usize;
-    for (ca, cb) in a.chunks(LANES * RUN).zip(b.chunks(LANES * RUN)) {
-        let mut ai = [0u8; LANES];
-        let mut au = [0u8; LANES];
-        let (ba, ta) = ca.as_chunks::<LANES>();
-        let (bb, tb) = cb.as_chunks::<LANES>();
-        for (xa, xb) in ba.iter().zip(bb) {
-            for i in 0..LANES {
-                let p = in_a(xa[i]) as u8;
-                let q = in_b(xb[i]) as u8;
-                ai[i] = ai[i].wrapping_add(p & q);
-                au[i] = au[i].wrapping_add(p | q);
-            }
-        }
-        inter += ai.iter().map(|&v| v as usize).sum::<usize>();
-        union += au.iter().map(|&v| v as usize).sum::<usize>();
-        for (&x, &y) in ta.iter().zip(tb) {
-            let (p, q) = (in_a(x), in_b(y));
-            inter += (p && q) as usize;
-            union += (p || q) as usize;
-        }
-    }
-    (inter, union)
-}
-
-#[inline(always)]
-fn centroid_of(data: &[u8], width: u32, inside: impl Fn(u8) -> bool) -> Option<PixelPoint> {
-    // Column counts (u32 so any height fits) and per-row counts: both loops vectorise, and
-    // the x and y sums then take one pass over width + height values.
-    let w = width as usize;
-    // u16 column counts vectorise twice as wide as u32; taller masks fall back to u32 sums.
-    if data.len() / w.max(1) > u16::MAX as usize {
-        return centroid_wide(data, width, inside);
-    }
-    let mut cols = vec![0u16; w];
-    let mut n = 0u64;
-    let mut sy = 0u64;
-    for (y, row) in data.chunks_exact(w).enumerate() {
-        for (c, &p) in cols.iter_mut().zip(row) {
-            *c += inside(p) as u16;
-        }
-        let rn = count_where(row, &inside) as u64;
-        n += rn;
-        sy += rn * y as u64;
-    }
-    if n == 0 {
-        return None;
-    }
-    let sx: u64 = cols
-        .iter()
-        .enumerate()
-        .map(|(x, &c)| x as u64 * c as u64)
-        .sum();
-    Some(PixelPoint::new(sx as f32 / n as f32, sy as f32 / n as f32))
-}
-
-fn centroid_wide(data: &[u8], width: u32, inside: impl Fn(u8) -> bool) -> Option<PixelPoint> {
-    let (mut n, mut sx, mut sy) = (0u64, 0u64, 0u64);
-    for (i, &p) in data.iter().enumerate() {
-        if inside(p) {
-            n += 1;
-            sx += (i % width as usize) as u64;
-            sy += (i / width as usize) as u64;
-        }
-    }
-    (n > 0).then(|| PixelPoint::new(sx as f32 / n as f32, sy as f32 / n as f32))
-}
-
-#[inline(always)]
-fn bbox_of(data: &[u8], width: u32, height: u32, inside: impl Fn(u8) -> bool) -> Option<BBox> {
-    let w = width as usize;
-    let mut b: Option<BBox> = None;
-    for y in 0..height {
-        let row = &data[y as usize * w..(y as usize + 1) * w];
-        if count_where(row, &inside) == 0 {
-            continue;
-        }
-        let x0 = row.iter().position(|&v| inside(v)).unwrap_or(0) as u32;
-        let x1 = row.iter().rposition(|&v| inside(v)).unwrap_or(0) as u32 + 1;
-        b = Some(match b {
-            None => BBox {
-                x0,
-                y0: y,
-                x1,
-                y1: y + 1,
-            },
-            Some(bb) => BBox {
-                x0: bb.x0.min(x0),
-                y0: bb.y0,
-                x1: bb.x1.max(x1),
-                y1: y + 1,
-            },
-        });
-    }
-    b
 }
 
 impl BinaryMask {
@@ -595,9 +478,49 @@ impl GoalMask {
     }
 
     /// The paper's composition: the place footprint is the pick region moved to `place_at`.
+    ///
+    /// The same mask as `from_regions(pick, &pick.moved_to(place_at)?)`, in one pass over the
+    /// pick region's rows instead of three over the frame.
     pub fn compose(pick: &BinaryMask, place_at: PixelPoint) -> Result<Self> {
-        let footprint = pick.moved_to(place_at)?;
-        Self::from_regions(pick, &footprint)
+        let m = moments(&pick.data, pick.width, Pixels::NonZero);
+        let (Some(c), Some(b)) = (m.centroid(), m.bbox()) else {
+            return Err(Error::perception("cannot move an empty mask"));
+        };
+        let (dx, dy) = (
+            (place_at.x - c.x).round() as i64,
+            (place_at.y - c.y).round() as i64,
+        );
+        let (w, h) = (pick.width as i64, pick.height as i64);
+        let mut data = vec![0u8; pick.data.len()];
+        // The footprint first, then the pick over it: where they overlap the pixel is pick.
+        let (x0, x1) = ((b.x0 as i64).max(-dx), (b.x1 as i64).min(w - dx));
+        for y in b.y0 as i64..b.y1 as i64 {
+            let ny = y + dy;
+            if ny < 0 || ny >= h || x0 >= x1 {
+                continue;
+            }
+            let src = &pick.data[(y * w + x0) as usize..(y * w + x1) as usize];
+            let dst = &mut data[(ny * w + x0 + dx) as usize..(ny * w + x1 + dx) as usize];
+            for (d, &s) in dst.iter_mut().zip(src) {
+                *d = s * PLACE_VALUE;
+            }
+        }
+        for y in b.y0 as i64..b.y1 as i64 {
+            let row = (y * w) as usize;
+            let span = row + b.x0 as usize..row + b.x1 as usize;
+            for (d, &s) in data[span.clone()].iter_mut().zip(&pick.data[span]) {
+                // Branch-free select on a 0/1 byte: pick, else what the footprint left.
+                *d = (s * PICK_VALUE) | (*d & (s.wrapping_sub(1)));
+            }
+        }
+        Ok(GoalMask {
+            width: pick.width,
+            height: pick.height,
+            data,
+            provenance: Provenance::Grounder,
+            confidence: 1.0,
+            frame_id: 0,
+        })
     }
 
     /// Sets provenance, confidence and frame id in one go.
@@ -657,13 +580,13 @@ impl GoalMask {
     /// Mean pixel position of a role, or `None` when that region is empty.
     pub fn centroid(&self, role: MaskRole) -> Option<PixelPoint> {
         let v = role.value();
-        centroid_of(&self.data, self.width, |p| p == v)
+        moments(&self.data, self.width, Pixels::Equal(v)).centroid()
     }
 
     /// Bounding box of a role, or `None` when that region is empty.
     pub fn bbox(&self, role: MaskRole) -> Option<BBox> {
         let v = role.value();
-        bbox_of(&self.data, self.width, self.height, |p| p == v)
+        moments(&self.data, self.width, Pixels::Equal(v)).bbox()
     }
 
     /// IoU of one role's region with a binary mask of the same size.
@@ -933,6 +856,32 @@ mod tests {
             })
         );
         assert!((m.iou(MaskRole::Pick, &pick).unwrap() - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn compose_is_from_regions_of_the_moved_pick_everywhere_including_the_borders() {
+        let shapes = [
+            square(64, 48, 10, 10, 6),
+            square(64, 48, 0, 0, 9),
+            square(64, 48, 55, 40, 8),
+            BinaryMask::from_fn(70, 33, |x, y| (x * 7 + y * 3) % 11 == 0 && x > 20),
+        ];
+        for pick in &shapes {
+            let (w, h) = (pick.width() as f32, pick.height() as f32);
+            for at in [
+                PixelPoint::new(w / 2.0, h / 2.0),
+                PixelPoint::new(0.0, 0.0),
+                PixelPoint::new(w - 1.0, h - 1.0),
+                PixelPoint::new(-30.0, h + 40.0),
+                PixelPoint::new(13.4, 17.6),
+                pick.centroid().unwrap(),
+            ] {
+                let want = GoalMask::from_regions(pick, &pick.moved_to(at).unwrap()).unwrap();
+                let got = GoalMask::compose(pick, at).unwrap();
+                assert_eq!(got.as_bytes(), want.as_bytes(), "{pick:?} to {at:?}");
+            }
+        }
+        assert!(GoalMask::compose(&BinaryMask::empty(8, 8), PixelPoint::new(1.0, 1.0)).is_err());
     }
 
     #[test]
