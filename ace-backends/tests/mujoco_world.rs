@@ -401,3 +401,36 @@ async fn a_neighbour_on_any_side_does_not_stop_the_grasp() {
         missed.join("\n")
     );
 }
+
+/// The exported episode MJCF is the world's model: it loads on its own (textures beside it,
+/// no temporary directory), with the layout the world uses for that seed.
+#[test]
+fn an_exported_episode_scene_loads_alone_with_the_worlds_layout() {
+    use ace_backends::mujoco::scene;
+    use mujoco_rs::prelude::*;
+    let config: MujocoArmConfig = toml::from_str(&format!(
+        "scene = {:?}\n[layout]\ncubes = [\"1\", \"2\", \"+\", \"=\"]\n",
+        scene().display().to_string()
+    ))
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let file = {
+        let (assembled, _) = scene::episode(&config, &scene(), 5).unwrap();
+        assembled.export(dir.path()).unwrap()
+        // `assembled` (and its texture directory) is gone from here on.
+    };
+    let model = MjModel::from_xml(&file).expect("the exported MJCF loads");
+    let (again, _) = scene::episode(&config, &scene(), 5).unwrap();
+    for c in &again.cubes {
+        let b = model
+            .name_to_id(MjtObjBase::mjOBJ_BODY, &c.spec.id)
+            .unwrap_or_else(|| panic!("{} is in the export", c.spec.id));
+        let pos = model.body_pos()[b];
+        assert!((pos[0] - c.xy[0]).abs() < 1e-4 && (pos[1] - c.xy[1]).abs() < 1e-4);
+    }
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        again.cubes.len() + 1,
+        "one texture per cube and the MJCF"
+    );
+}

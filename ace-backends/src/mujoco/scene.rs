@@ -576,6 +576,47 @@ mod explicit {
     }
 }
 
+impl AssembledScene {
+    /// Writes the MJCF to `dir/scene.xml` with copies of its generated textures beside it, so
+    /// another program (e.g. MuJoCo's Python bindings) can load the very model the world runs.
+    pub fn export(&self, dir: &Path) -> Result<PathBuf> {
+        let io = |what: &str, p: &Path, e: std::io::Error| {
+            Error::backend(format!("cannot {what} {}", p.display())).with_source(e)
+        };
+        std::fs::create_dir_all(dir).map_err(|e| io("create", dir, e))?;
+        let from = self._textures.path();
+        for entry in std::fs::read_dir(from).map_err(|e| io("read", from, e))? {
+            let entry = entry.map_err(|e| io("read", from, e))?;
+            let to = dir.join(entry.file_name());
+            std::fs::copy(entry.path(), &to).map_err(|e| io("write", &to, e))?;
+        }
+        let xml = self
+            .xml
+            .replace(&from.display().to_string(), &dir.display().to_string());
+        let file = dir.join("scene.xml");
+        std::fs::write(&file, xml).map_err(|e| io("write", &file, e))?;
+        Ok(file)
+    }
+}
+
+/// The episode's scene for `seed` as the world builds it: the layout, the variation's colours
+/// and distractors, assembled into one MJCF. Also returns the variation's random stream, which
+/// [`super::variation::apply`] goes on with once the model is loaded (what it changes lives in
+/// the model, not in the MJCF).
+pub fn episode(
+    config: &super::config::MujocoArmConfig,
+    path: &Path,
+    seed: u64,
+) -> Result<(AssembledScene, SeededRng)> {
+    let mut cubes = layout(&config.layout, seed)?;
+    let mut looks = super::variation::rng(seed);
+    super::variation::recolour(&config.variation, &mut cubes, &mut looks);
+    let extra =
+        super::variation::distractors(&config.variation, &config.layout, &cubes, &mut looks)?;
+    let scene = assemble(path, cubes, &extra, config.board.as_ref())?;
+    Ok((scene, looks))
+}
+
 #[cfg(test)]
 mod zone_reach {
     use super::*;

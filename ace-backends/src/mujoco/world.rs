@@ -258,11 +258,7 @@ fn id(
 
 impl World {
     fn load(config: &Arc<MujocoArmConfig>, path: &std::path::Path, seed: u64) -> Result<Self> {
-        let mut cubes = scene::layout(&config.layout, seed)?;
-        let mut looks = variation::rng(seed);
-        variation::recolour(&config.variation, &mut cubes, &mut looks);
-        let extra = variation::distractors(&config.variation, &config.layout, &cubes, &mut looks)?;
-        let scene = scene::assemble(path, cubes, &extra, config.board.as_ref())?;
+        let (scene, mut looks) = scene::episode(config, path, seed)?;
         let mut model = MjModel::from_xml_string(&scene.xml).map_err(|e| {
             Error::config(format!(
                 "{}: MuJoCo could not load the scene: {e}",
