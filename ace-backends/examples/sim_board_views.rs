@@ -29,7 +29,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
     board.render(8)?.save(&print)?;
     for (i, view) in sim_views::HELD.into_iter().enumerate() {
         let f = sim_views::picture(&scene, &print, &board, view, "front", (w, h)).await?;
-        f.rgb.save(out.join(format!("held/{i:02}.png")))?;
+        f.colour()?.save(out.join(format!("held/{i:02}.png")))?;
     }
     let flat = sim_views::picture(
         &scene,
@@ -40,7 +40,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         (w, h),
     )
     .await?;
-    flat.rgb.save(out.join("flat.png"))?;
+    flat.colour()?.save(out.join("flat.png"))?;
     let p = sim_views::flat_placement(&board);
     println!(
         "ace camera calibrate --images {} --reference {} --board-at {:.5},{:.5},{:.5},{} --out calibration.json",

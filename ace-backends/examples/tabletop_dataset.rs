@@ -94,7 +94,10 @@ async fn main() {
                 None => "none".to_string(),
             };
             let file = format!("crops/{s}_{k}.png");
-            crops::crop(&frame, p).save(out.join(&file)).unwrap();
+            crops::crop(&frame, p)
+                .unwrap()
+                .save(out.join(&file))
+                .unwrap();
             *counts.entry(label.clone()).or_default() += 1;
             writeln!(
                 labels,

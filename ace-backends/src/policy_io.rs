@@ -159,9 +159,13 @@ pub fn mask_image(mask: &GoalMask, channels: usize, height: usize, width: usize)
 
 /// The frame's RGB as a 3×`height`×`width` image in `[0, 1]`, resized bilinearly (pixel
 /// centres aligned, as torchvision's `Resize` without antialias) when the sizes differ.
-pub fn rgb_image(frame: &Frame, height: usize, width: usize) -> Vec<f32> {
-    let (fw, fh) = (frame.rgb.width() as usize, frame.rgb.height() as usize);
-    let raw = frame.rgb.as_raw();
+///
+/// # Errors
+/// As [`Frame::colour`], for a frame without colour.
+pub fn rgb_image(frame: &Frame, height: usize, width: usize) -> Result<Vec<f32>> {
+    let rgb = frame.colour()?;
+    let (fw, fh) = (rgb.width() as usize, rgb.height() as usize);
+    let raw = rgb.as_raw();
     let mut out = vec![0f32; 3 * height * width];
     let plane = height * width;
     let sample = |c: usize, x: usize, y: usize| f32::from(raw[(y * fw + x) * 3 + c]) / 255.0;
@@ -181,7 +185,7 @@ pub fn rgb_image(frame: &Frame, height: usize, width: usize) -> Vec<f32> {
             }
         }
     }
-    out
+    Ok(out)
 }
 
 fn repeat_plane(plane: Vec<f32>, channels: usize) -> Vec<f32> {

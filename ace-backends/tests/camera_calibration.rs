@@ -28,7 +28,7 @@ async fn the_estimated_camera_matches_the_simulators_within_5_mm_and_half_a_degr
             .await
             .unwrap();
         truth = Some((f.intrinsics, f.extrinsics.unwrap()));
-        images.push(f.rgb);
+        images.push(f.rgb.unwrap());
     }
     let flat = sim_views::picture(
         &scene(),
@@ -41,8 +41,13 @@ async fn the_estimated_camera_matches_the_simulators_within_5_mm_and_half_a_degr
     .await
     .unwrap();
     let placed = sim_views::flat_placement(&board);
-    let (cal, report) =
-        calibrate::calibrate(&board, &images, Some((&flat.rgb, placed)), true).unwrap();
+    let (cal, report) = calibrate::calibrate(
+        &board,
+        &images,
+        Some((flat.colour().unwrap(), placed)),
+        true,
+    )
+    .unwrap();
     let (k, ext) = truth.unwrap();
     let est = cal.base_from_camera.unwrap().isometry();
     let dt = (est.translation.vector - ext.translation.vector).norm();

@@ -223,7 +223,11 @@ episode = 1"#,
     );
     for i in 0..4 {
         let f = cam.capture().await.unwrap();
-        assert_eq!(f.rgb.as_raw(), &frame(1, i).2, "frame {i} of episode 1");
+        assert_eq!(
+            f.colour().unwrap().as_raw(),
+            &frame(1, i).2,
+            "frame {i} of episode 1"
+        );
         assert!((f.timestamp.as_secs_f64() - i as f64 / 30.0).abs() < 1e-6);
         assert!(f.depth.is_none());
     }
@@ -296,7 +300,10 @@ async fn a_dataset_lerobot_stored_as_video_replays_frame_for_frame() {
     let mut cam = ReplayCamera::open(cfg, &root, None).unwrap();
     for i in 0..12 {
         let f = cam.capture().await.unwrap();
-        assert!(close(&f.rgb, video_colour(0, i)), "replayed frame {i}");
+        assert!(
+            close(f.colour().unwrap(), video_colour(0, i)),
+            "replayed frame {i}"
+        );
     }
     assert!(
         cam.capture()

@@ -59,7 +59,8 @@ async fn camera_passes_the_behavior_suite_and_masks_sit_where_poses_project() {
     s.arm.connect().await.unwrap();
     let frame = ace_testkit::behavior::camera(s.camera.as_mut()).await;
     frame
-        .rgb
+        .colour()
+        .unwrap()
         .save(std::env::temp_dir().join("ace_mujoco_front.png"))
         .unwrap();
     let seg = frame.segmentation.as_ref().unwrap();
@@ -432,5 +433,70 @@ fn an_exported_episode_scene_loads_alone_with_the_worlds_layout() {
         std::fs::read_dir(dir.path()).unwrap().count(),
         again.cubes.len() + 1,
         "one texture per cube and the MJCF"
+    );
+}
+
+/// A capture asked for less renders less and loses nothing it was asked for: a camera that
+/// renders segmentation gives the same depth (from that pass) and labels whatever is asked, and
+/// colour is absent only when not asked for (with an error that says why). Without
+/// segmentation, depth comes from the lit, anti-aliased pass: within a few millimetres of the
+/// other at the median.
+#[tokio::test]
+async fn a_capture_carries_what_is_asked_and_the_same_depth_from_either_pass() {
+    use ace_core::Channels;
+    let mut s = sim(4, toml::Table::new(), toml::Table::new());
+    s.arm.connect().await.unwrap();
+    let full = s.camera.capture().await.unwrap();
+    assert_eq!(full.channels(), Channels::ALL);
+    let want = Channels::DEPTH.union(Channels::SEGMENTATION);
+    let lean = s.camera.capture_channels(want).await.unwrap();
+    assert_eq!(lean.channels(), want);
+    assert_eq!(lean.size(), full.size());
+    let err = lean.colour().unwrap_err().to_string();
+    assert!(err.contains("no colour image"), "{err}");
+    let (a, b) = (full.depth.unwrap(), lean.depth.unwrap());
+    let worst = a
+        .as_slice()
+        .iter()
+        .zip(b.as_slice())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        worst < 1e-6,
+        "depth differs by up to {worst} m between the passes"
+    );
+    assert_eq!(
+        full.segmentation.unwrap().ids(),
+        lean.segmentation.unwrap().ids()
+    );
+    let depth_only = s.camera.capture_channels(Channels::DEPTH).await.unwrap();
+    assert_eq!(depth_only.channels(), Channels::DEPTH);
+    assert_eq!(depth_only.depth.unwrap().as_slice(), a.as_slice());
+    // A camera configured without depth gives none, whatever is asked.
+    let mut keys = toml::Table::new();
+    keys.insert("depth".into(), toml::Value::Boolean(false));
+    let mut s = sim(4, toml::Table::new(), keys);
+    s.arm.connect().await.unwrap();
+    let f = s.camera.capture_channels(Channels::ALL).await.unwrap();
+    assert_eq!(f.channels(), Channels::RGB.union(Channels::SEGMENTATION));
+    // Without segmentation: the lit pass's depth, the same scene (same seed).
+    let mut keys = toml::Table::new();
+    keys.insert("segmentation".into(), toml::Value::Boolean(false));
+    let mut s = sim(4, toml::Table::new(), keys);
+    s.arm.connect().await.unwrap();
+    let lit = s.camera.capture_channels(Channels::DEPTH).await.unwrap();
+    let mut diffs: Vec<f32> = lit
+        .depth
+        .unwrap()
+        .as_slice()
+        .iter()
+        .zip(a.as_slice())
+        .map(|(x, y)| (x - y).abs())
+        .collect();
+    diffs.sort_by(f32::total_cmp);
+    let median = diffs[diffs.len() / 2];
+    assert!(
+        median > 0.0 && median < 0.003,
+        "lit vs flat depth, median {median} m"
     );
 }

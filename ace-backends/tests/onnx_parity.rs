@@ -85,7 +85,7 @@ async fn sam_frame(sequence: u64) -> Frame {
         .capture()
         .await
         .unwrap();
-    let pixels: &mut [u8] = &mut frame.rgb;
+    let pixels: &mut [u8] = frame.rgb.as_mut().unwrap();
     pixels.copy_from_slice(&bytes);
     frame.sequence = sequence;
     frame
@@ -194,7 +194,7 @@ async fn sam_preprocessing_matches_python() {
     assert_eq!(p.resized, (64, 48));
     let image = TensorData::new(
         [1, 3, 64, 64],
-        p.image(&frame, SAM_PIXEL_MEAN, SAM_PIXEL_STD),
+        p.image(frame.colour().unwrap(), SAM_PIXEL_MEAN, SAM_PIXEL_STD),
     );
     assert_close("sam encoder input", &image, &f32s("sam_image"));
 }
@@ -324,7 +324,7 @@ async fn onnx_sam_click_matches_the_python_decoder_thresholded() {
     assert_eq!(sam.encoder_runs(), 1, "the same image is not encoded again");
     assert_eq!(again[0].mask, tops[0], "same image, same click, same mask");
     let mut other = sam_frame(7).await;
-    for p in other.rgb.pixels_mut() {
+    for p in other.rgb.as_mut().unwrap().pixels_mut() {
         p.0 = [255 - p.0[0], p.0[2], p.0[1]];
     }
     let moved = sam.segment(&other, &q).await.unwrap();

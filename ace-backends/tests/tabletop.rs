@@ -138,9 +138,10 @@ async fn variation_changes_the_looks_not_the_layout() {
     assert!(turned > 0.01 && turned <= 3.0 + 1e-6, "turned {turned}°");
     // The pictures differ, between seeds too; distractors are in the scene.
     let differ = |a: &ace_core::Frame, b: &ace_core::Frame| {
-        a.rgb
+        a.colour()
+            .unwrap()
             .pixels()
-            .zip(b.rgb.pixels())
+            .zip(b.colour().unwrap().pixels())
             .filter(|(p, q)| p != q)
             .count()
     };

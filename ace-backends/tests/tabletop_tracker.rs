@@ -61,7 +61,7 @@ fn truth_mask(frame: &Frame, id: &str) -> BinaryMask {
     let seg = frame.segmentation.as_ref().unwrap();
     match seg.labels.iter().find(|(_, n)| n.as_str() == id) {
         Some((&sid, _)) => seg.mask_of(sid),
-        None => BinaryMask::empty(frame.rgb.width(), frame.rgb.height()),
+        None => BinaryMask::empty(frame.size().0, frame.size().1),
     }
 }
 

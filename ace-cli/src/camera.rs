@@ -171,7 +171,7 @@ pub(crate) async fn camera(cmd: CameraCommand, registry: Registry) -> anyhow::Re
             let frame = frame?;
             if let Some(out) = &out {
                 frame
-                    .rgb
+                    .colour()?
                     .save(out)
                     .with_context(|| format!("cannot write {}", out.display()))?;
             }

@@ -202,9 +202,10 @@ pub(crate) fn add_frame(
         .images
         .first()
         .map_or(frame.size(), |i| (i.width, i.height));
+    let colour = frame.colour()?;
     let (rgb, mask) = if frame.size() == want {
         (
-            std::borrow::Cow::Borrowed(&frame.rgb),
+            std::borrow::Cow::Borrowed(colour),
             std::borrow::Cow::Borrowed(mask),
         )
     } else {
@@ -214,7 +215,7 @@ pub(crate) fn add_frame(
                 .context("the mask's buffer")?;
         let small = resize(&gray, want.0, want.1, FilterType::Nearest);
         (
-            std::borrow::Cow::Owned(resize(&frame.rgb, want.0, want.1, FilterType::Triangle)),
+            std::borrow::Cow::Owned(resize(colour, want.0, want.1, FilterType::Triangle)),
             std::borrow::Cow::Owned(GoalMask::from_gray(want.0, want.1, small.into_raw())?),
         )
     };

@@ -51,7 +51,7 @@ pub(crate) async fn render(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let rgb = out.join("rgb.png");
     frame
-        .rgb
+        .colour()?
         .save(&rgb)
         .with_context(|| format!("cannot write {}", rgb.display()))?;
     println!("{}", rgb.display());

@@ -65,10 +65,11 @@ impl Approver for WebApprover {
     }
 
     async fn review(&self, p: &Proposal) -> Result<Verdict> {
-        let overlay = p.mask.overlay(&p.frame.rgb)?;
+        let rgb = p.frame.colour()?;
+        let overlay = p.mask.overlay(rgb)?;
         let pending = Pending {
             overlay_png: png(overlay.into())?,
-            frame_png: png(p.frame.rgb.clone().into())?,
+            frame_png: png(rgb.clone().into())?,
             mask_png: Arc::new(p.mask.to_png()?),
             size: p.frame.size(),
             answer: None,

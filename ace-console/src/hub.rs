@@ -368,7 +368,7 @@ impl Console {
                     continue;
                 };
                 let picture = tokio::task::spawn_blocking(move || {
-                    let overlay = view.mask.overlay(&view.frame.rgb).ok()?;
+                    let overlay = view.mask.overlay(view.frame.colour().ok()?).ok()?;
                     let mut png = Vec::new();
                     image::DynamicImage::from(overlay)
                         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)

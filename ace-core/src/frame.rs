@@ -199,8 +199,9 @@ pub struct Frame {
     pub sequence: u64,
     /// Time since the camera started.
     pub timestamp: Duration,
-    /// The colour image.
-    pub rgb: image::RgbImage,
+    /// The colour image; `None` when the capture was asked only for depth or segmentation
+    /// (see [`Channels`]). Read it with [`Frame::colour`].
+    pub rgb: Option<image::RgbImage>,
     /// Depth in metres, when the camera has it.
     pub depth: Option<DepthMap>,
     /// Object ids per pixel (simulation only).
@@ -219,7 +220,7 @@ impl Frame {
             camera: camera.into(),
             sequence,
             timestamp: Duration::ZERO,
-            rgb,
+            rgb: Some(rgb),
             depth: None,
             segmentation: None,
             intrinsics: Intrinsics::from_fovy(w, h, 60.0),
@@ -227,9 +228,37 @@ impl Frame {
         }
     }
 
-    /// `(width, height)` of the RGB image.
+    /// `(width, height)` of the image (every channel of a frame has this size).
     pub fn size(&self) -> (u32, u32) {
-        self.rgb.dimensions()
+        match &self.rgb {
+            Some(rgb) => rgb.dimensions(),
+            None => (self.intrinsics.width, self.intrinsics.height),
+        }
+    }
+
+    /// The colour image.
+    ///
+    /// # Errors
+    /// [`ErrorKind::Perception`](crate::ErrorKind) when this frame carries none: it was captured
+    /// for readers that declared they need no colour ([`Channels`]).
+    pub fn colour(&self) -> Result<&image::RgbImage> {
+        self.rgb.as_ref().ok_or_else(|| {
+            Error::perception(format!(
+                "frame {} of camera `{}` carries no colour image: it was captured for readers that need only {}",
+                self.sequence,
+                self.camera,
+                self.channels()
+            ))
+        })
+    }
+
+    /// The channels this frame carries.
+    pub fn channels(&self) -> Channels {
+        Channels {
+            rgb: self.rgb.is_some(),
+            depth: self.depth.is_some(),
+            segmentation: self.segmentation.is_some(),
+        }
     }
 
     /// Where the camera ray through `px` meets the horizontal world plane at height `z`; `None`
@@ -250,6 +279,84 @@ impl Frame {
     pub fn world_point(&self, px: PixelPoint, depth: f32) -> Option<Point3<f64>> {
         let cam = self.intrinsics.unproject(px, depth as f64);
         self.extrinsics.map(|t| t * cam)
+    }
+}
+
+/// Which images a capture must carry: what a tracker or policy reads from a frame, so a camera
+/// renders (or decodes, or sends) nothing more.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Channels {
+    /// The colour image.
+    pub rgb: bool,
+    /// Depth in metres.
+    pub depth: bool,
+    /// Per-pixel object ids (simulation only).
+    pub segmentation: bool,
+}
+
+impl Channels {
+    /// Everything a camera can give: what a reader that declares nothing gets.
+    pub const ALL: Channels = Channels {
+        rgb: true,
+        depth: true,
+        segmentation: true,
+    };
+    /// Nothing.
+    pub const NONE: Channels = Channels {
+        rgb: false,
+        depth: false,
+        segmentation: false,
+    };
+    /// The colour image only.
+    pub const RGB: Channels = Channels {
+        rgb: true,
+        ..Channels::NONE
+    };
+    /// Depth only.
+    pub const DEPTH: Channels = Channels {
+        depth: true,
+        ..Channels::NONE
+    };
+    /// Segmentation only.
+    pub const SEGMENTATION: Channels = Channels {
+        segmentation: true,
+        ..Channels::NONE
+    };
+
+    /// What either needs.
+    pub const fn union(self, other: Channels) -> Channels {
+        Channels {
+            rgb: self.rgb || other.rgb,
+            depth: self.depth || other.depth,
+            segmentation: self.segmentation || other.segmentation,
+        }
+    }
+
+    /// What both have.
+    pub const fn intersection(self, other: Channels) -> Channels {
+        Channels {
+            rgb: self.rgb && other.rgb,
+            depth: self.depth && other.depth,
+            segmentation: self.segmentation && other.segmentation,
+        }
+    }
+}
+
+impl std::fmt::Display for Channels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let names: Vec<&str> = [
+            (self.rgb, "rgb"),
+            (self.depth, "depth"),
+            (self.segmentation, "segmentation"),
+        ]
+        .into_iter()
+        .filter_map(|(on, n)| on.then_some(n))
+        .collect();
+        if names.is_empty() {
+            f.write_str("nothing")
+        } else {
+            f.write_str(&names.join(" + "))
+        }
     }
 }
 

@@ -50,7 +50,7 @@ pub mod rt {
 pub use config::{EngineConfig, Secret, Slot, SlotConfig, StackConfig, SyncMode};
 pub use engine::{Engine, EngineHandle, Event, EventKind, LiveView, RunSummary};
 pub use error::{Error, ErrorKind, ErrorReport, ErrorStatus, Recovery, Result};
-pub use frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
+pub use frame::{Channels, DepthMap, Frame, Intrinsics, SegmentationMap};
 pub use joints::{ActionChunk, JointCommand, JointLimits, JointState};
 pub use mask::{BBox, BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
 pub use memory::{

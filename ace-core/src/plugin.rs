@@ -48,7 +48,7 @@ use async_trait::async_trait;
 
 use crate::config::{SlotConfig, StackConfig};
 use crate::error::{Error, ErrorKind, Result};
-use crate::frame::Frame;
+use crate::frame::{Channels, Frame};
 use crate::joints::{ActionChunk, JointCommand, JointState};
 use crate::mask::GoalMask;
 use crate::memory::{ObjectRecord, Record, TaskId};
@@ -532,8 +532,9 @@ impl<T: ?Sized> Drop for Guarded<T> {
 
 struct GuardedPlanner(Guarded<dyn Planner>, BackendInfo);
 struct GuardedGrounder(Guarded<dyn Grounder>, BackendInfo);
-struct GuardedTracker(Guarded<dyn Tracker>, BackendInfo);
-struct GuardedPolicy(Guarded<dyn VaPolicy>, BackendInfo);
+// Trackers and policies keep what they read too, asked once like their info.
+struct GuardedTracker(Guarded<dyn Tracker>, BackendInfo, Channels);
+struct GuardedPolicy(Guarded<dyn VaPolicy>, BackendInfo, Channels);
 struct GuardedArm(Guarded<dyn Arm>, ArmInfo);
 struct GuardedCamera(Guarded<dyn Camera>, BackendInfo);
 struct GuardedApprover(Guarded<dyn Approver>, BackendInfo, bool);
@@ -586,6 +587,9 @@ impl Tracker for GuardedTracker {
         let kind = self.0.kind.clone();
         guard(&kind, "Tracker::step", self.0.get_mut().step(frame)).await
     }
+    fn reads(&self) -> Channels {
+        self.2
+    }
 }
 
 #[async_trait]
@@ -600,6 +604,9 @@ impl VaPolicy for GuardedPolicy {
     async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk> {
         let kind = self.0.kind.clone();
         guard(&kind, "VaPolicy::act", self.0.get_mut().act(input)).await
+    }
+    fn reads(&self) -> Channels {
+        self.2
     }
 }
 
@@ -634,6 +641,11 @@ impl Camera for GuardedCamera {
     async fn capture(&mut self) -> Result<Frame> {
         let kind = self.0.kind.clone();
         guard(&kind, "Camera::capture", self.0.get_mut().capture()).await
+    }
+    async fn capture_channels(&mut self, want: Channels) -> Result<Frame> {
+        let kind = self.0.kind.clone();
+        let inner = self.0.get_mut().capture_channels(want);
+        guard(&kind, "Camera::capture_channels", inner).await
     }
 }
 
@@ -724,12 +736,12 @@ guard_impls! {
         GuardedGrounder(Guarded { inner: Some(b), kind: k }, info)
     };
     Tracker => |b, k| {
-        let info = b.info();
-        GuardedTracker(Guarded { inner: Some(b), kind: k }, info)
+        let (info, reads) = (b.info(), b.reads());
+        GuardedTracker(Guarded { inner: Some(b), kind: k }, info, reads)
     };
     VaPolicy => |b, k| {
-        let info = b.info();
-        GuardedPolicy(Guarded { inner: Some(b), kind: k }, info)
+        let (info, reads) = (b.info(), b.reads());
+        GuardedPolicy(Guarded { inner: Some(b), kind: k }, info, reads)
     };
     Arm => |b, k| {
         let info = b.info();

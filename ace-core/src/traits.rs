@@ -13,7 +13,7 @@ use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
-use crate::frame::Frame;
+use crate::frame::{Channels, Frame};
 use crate::joints::{ActionChunk, JointCommand, JointLimits, JointState};
 use crate::mask::{BinaryMask, GoalMask, PixelPoint};
 use crate::memory::{DialogueTurn, ObjectRecord, Record, TaskId};
@@ -430,6 +430,17 @@ pub trait Tracker: Send + Sync {
     /// - The returned mask keeps the place region of the started mask and has the frame's size.
     /// - `Track::Lost` when the object is not visible; tracking may resume on a later frame.
     async fn step(&mut self, frame: &Frame) -> Result<Track>;
+
+    /// The images `step` reads, so the engine asks the camera for no more while it tracks.
+    ///
+    /// # Behavior
+    /// - Constant for the backend's lifetime.
+    /// - The default, [`Channels::ALL`], gets every image the camera gives; a tracker that
+    ///   reads less says so and frames during execution may then lack the rest
+    ///   (e.g. [`Frame::colour`] errors).
+    fn reads(&self) -> Channels {
+        Channels::ALL
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -499,6 +510,15 @@ pub trait VaPolicy: Send + Sync {
     /// - `done_hint` is set on the chunk after which the primitive is complete.
     /// - Never returns an empty chunk unless `done_hint` is set.
     async fn act(&mut self, input: &PolicyInput<'_>) -> Result<ActionChunk>;
+
+    /// The images `act` reads from [`PolicyInput::frame`] (the mask and joints always come).
+    ///
+    /// # Behavior
+    /// - Constant for the backend's lifetime.
+    /// - The default, [`Channels::ALL`], gets every image the camera gives.
+    fn reads(&self) -> Channels {
+        Channels::ALL
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -603,6 +623,17 @@ pub trait Camera: Send + Sync {
     /// - Intrinsics match the image size; depth and segmentation, when present, too.
     /// - A dropped frame is a temporary error; the next call may succeed.
     async fn capture(&mut self) -> Result<Frame>;
+
+    /// The latest frame, carrying at least the images in `want` that this camera has.
+    ///
+    /// # Behavior
+    /// - As [`Camera::capture`]; a camera may leave out what `want` does not name to save
+    ///   work (a simulator renders fewer passes) and may include more.
+    /// - The default calls `capture`.
+    async fn capture_channels(&mut self, want: Channels) -> Result<Frame> {
+        let _ = want;
+        self.capture().await
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -962,3 +962,110 @@ async fn calibrated_approval_asks_about_a_new_class_then_journals_what_it_approv
         .collect();
     assert_eq!(evidence, [0, 1, 2]);
 }
+
+/// A tracker or policy double that declares what it reads and fails if a frame lacks it.
+struct Declares<T> {
+    inner: T,
+    reads: ace_core::Channels,
+}
+
+fn lacks(frame: &ace_core::Frame, reads: ace_core::Channels) -> Option<ace_core::Error> {
+    (frame.channels().intersection(reads) != reads).then(|| {
+        ace_core::Error::unexpected(format!(
+            "frame {} carries {} but {reads} was declared",
+            frame.sequence,
+            frame.channels()
+        ))
+    })
+}
+
+#[async_trait::async_trait]
+impl ace_core::Tracker for Declares<ace_testkit::FakeTracker> {
+    fn info(&self) -> ace_core::BackendInfo {
+        self.inner.info()
+    }
+    async fn start(
+        &mut self,
+        frame: &ace_core::Frame,
+        mask: &ace_core::GoalMask,
+    ) -> ace_core::Result<()> {
+        self.inner.start(frame, mask).await
+    }
+    async fn step(&mut self, frame: &ace_core::Frame) -> ace_core::Result<ace_core::Track> {
+        match lacks(frame, self.reads) {
+            Some(e) => Err(e),
+            None => self.inner.step(frame).await,
+        }
+    }
+    fn reads(&self) -> ace_core::Channels {
+        self.reads
+    }
+}
+
+#[async_trait::async_trait]
+impl ace_core::VaPolicy for Declares<ace_testkit::ScriptedPolicy> {
+    fn info(&self) -> ace_core::BackendInfo {
+        self.inner.info()
+    }
+    async fn reset(&mut self) -> ace_core::Result<()> {
+        self.inner.reset().await
+    }
+    async fn act(
+        &mut self,
+        input: &ace_core::PolicyInput<'_>,
+    ) -> ace_core::Result<ace_core::ActionChunk> {
+        match lacks(input.frame, self.reads) {
+            Some(e) => Err(e),
+            None => self.inner.act(input).await,
+        }
+    }
+    fn reads(&self) -> ace_core::Channels {
+        self.reads
+    }
+}
+
+/// Frames captured while executing carry what the tracker and the policy declared they read
+/// and nothing more; grounding and verification frames carry everything; a live-view watcher
+/// adds colour.
+#[tokio::test(start_paused = true)]
+async fn execution_frames_carry_what_the_tracker_and_the_policy_read() {
+    use ace_core::Channels;
+    // (policy reads, live view watched, what execution frames must carry); the tracker reads
+    // segmentation.
+    let seg = Channels::SEGMENTATION;
+    for (policy_reads, watched, want) in [
+        (Channels::DEPTH, false, seg.union(Channels::DEPTH)),
+        (Channels::NONE, true, seg.union(Channels::RGB)),
+    ] {
+        let world = FakeWorld::number_cubes();
+        let mut stack = fake_stack(
+            &world,
+            ScriptedPlanner::new(three_steps()),
+            ScriptedApprover::new(Some(world.clone()), []),
+            RecordingArm::new(Some(world.clone())),
+            cfg(),
+        );
+        stack.tracker = Box::new(Declares {
+            inner: ace_testkit::FakeTracker::new(world.clone()),
+            reads: Channels::SEGMENTATION,
+        });
+        stack.policy = Box::new(Declares {
+            inner: ace_testkit::ScriptedPolicy::new(Some(world.clone()), 2, 4),
+            reads: policy_reads,
+        });
+        let mut engine = Engine::new(stack);
+        let _view = watched.then(|| engine.watch_view());
+        let s = engine.run(TaskId::new("lean"), "make 3 + 4").await.unwrap();
+        assert!(s.success(), "{:?}", s.status);
+        let asked = world.0.lock().unwrap().asked.clone();
+        let during: Vec<_> = asked.iter().filter(|c| **c != Channels::ALL).collect();
+        // One tracked frame per tick while executing; grounding and verification frames (at
+        // least one each per step) carry everything.
+        assert!(!during.is_empty(), "{asked:?}");
+        assert!(during.iter().all(|c| **c == want), "{asked:?}");
+        assert!(
+            asked.iter().filter(|c| **c == Channels::ALL).count() >= 3,
+            "{asked:?}"
+        );
+    }
+}

@@ -42,6 +42,11 @@ impl VaPolicy for ScriptedPolicy {
         BackendInfo::new("scripted", "fixed chunks; moves fake-world objects", [])
     }
 
+    /// Nothing from the frame: the chunks are fixed.
+    fn reads(&self) -> ace_core::Channels {
+        ace_core::Channels::NONE
+    }
+
     async fn reset(&mut self) -> Result<()> {
         self.emitted = 0;
         Ok(())

@@ -7,7 +7,7 @@ use async_trait::async_trait;
 
 use super::world::FakeWorld;
 use ace_core::error::{Error, ErrorKind, Result};
-use ace_core::frame::{DepthMap, Frame, Intrinsics, SegmentationMap};
+use ace_core::frame::{Channels, DepthMap, Frame, Intrinsics, SegmentationMap};
 use ace_core::mask::{BinaryMask, GoalMask, MaskRole};
 use ace_core::memory::ObjectRecord;
 use ace_core::traits::{
@@ -48,7 +48,14 @@ impl Camera for FakeCamera {
     }
 
     async fn capture(&mut self) -> Result<Frame> {
+        self.capture_channels(Channels::ALL).await
+    }
+
+    /// Gives exactly what `want` names (a real camera may give more; this one checks that
+    /// readers get by with what they declared).
+    async fn capture_channels(&mut self, want: Channels) -> Result<Frame> {
         let mut s = self.world.0.lock().unwrap();
+        s.asked.push(want);
         s.frames += 1;
         let n = s.frames;
         if let Some(i) = self.drop_frames.iter().position(|&d| d == n) {
@@ -77,9 +84,15 @@ impl Camera for FakeCamera {
             camera: "fake".into(),
             sequence: n,
             timestamp: Duration::from_millis(n * 33),
-            rgb,
-            depth: Some(DepthMap::new(w, h, vec![0.5; (w * h) as usize])?),
-            segmentation: Some(SegmentationMap::new(w, h, ids, labels)?),
+            rgb: want.rgb.then_some(rgb),
+            depth: want
+                .depth
+                .then(|| DepthMap::new(w, h, vec![0.5; (w * h) as usize]))
+                .transpose()?,
+            segmentation: want
+                .segmentation
+                .then(|| SegmentationMap::new(w, h, ids, labels))
+                .transpose()?,
             intrinsics: Intrinsics::from_fovy(w, h, 60.0),
             extrinsics: None,
         })
@@ -247,6 +260,11 @@ impl Tracker for FakeTracker {
             "follows fake-world objects by identity",
             [Capability::GroundTruth],
         )
+    }
+
+    /// Nothing: it follows the fake world itself (only the frame's size).
+    fn reads(&self) -> Channels {
+        Channels::NONE
     }
 
     async fn start(&mut self, _frame: &Frame, mask: &GoalMask) -> Result<()> {

@@ -90,6 +90,9 @@ pub struct WorldState {
     pub(crate) pending: Option<Transfer>,
     /// Frames captured so far.
     pub frames: u64,
+    /// What each capture asked the camera for, in order ([`Channels::ALL`] for a plain
+    /// `capture`).
+    pub asked: Vec<ace_core::Channels>,
     /// What happened, in order (`"review …"`, `"approve …"`, `"send"`, `"stop"`, …), shared by
     /// every double so tests can check ordering across backends.
     pub log: Vec<String>,
@@ -110,6 +113,7 @@ impl FakeWorld {
             faults: VecDeque::new(),
             pending: None,
             frames: 0,
+            asked: Vec::new(),
             log: Vec::new(),
         })))
     }

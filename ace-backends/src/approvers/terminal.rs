@@ -154,7 +154,7 @@ impl Approver for TerminalApprover {
             p.round,
             p.step.describe()
         );
-        ace_core::picture::review_picture_marked(&p.mask, &p.frame.rgb, &caption, &p.marks)?
+        ace_core::picture::review_picture_marked(&p.mask, p.frame.colour()?, &caption, &p.marks)?
             .save(&path)
             .map_err(|e| {
                 Error::backend(format!("cannot write {}", path.display())).with_source(e)

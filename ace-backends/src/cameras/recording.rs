@@ -140,7 +140,7 @@ impl Recorder {
         let rgb = format!("rgb/{:06}.png", self.index);
         let path = self.dir.join(&rgb);
         frame
-            .rgb
+            .colour()?
             .save(&path)
             .map_err(|e| io_err("cannot write", &path, e))?;
         let depth = match &frame.depth {
@@ -286,7 +286,7 @@ impl Recording {
             camera: self.header.camera.clone(),
             sequence: i as u64,
             timestamp: Duration::from_secs_f64(entry.t_s.max(0.0)),
-            rgb,
+            rgb: Some(rgb),
             depth,
             segmentation: None,
             intrinsics: k,

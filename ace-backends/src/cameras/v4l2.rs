@@ -391,7 +391,7 @@ impl Camera for V4l2Camera {
             camera: self.config.device.clone(),
             sequence: self.sequence,
             timestamp: t,
-            rgb,
+            rgb: Some(rgb),
             depth: None,
             segmentation: None,
             intrinsics,

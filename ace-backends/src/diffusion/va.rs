@@ -11,7 +11,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use ace_core::{ActionChunk, BackendInfo, BuildContext, Error, PolicyInput, Result, VaPolicy};
+use ace_core::{
+    ActionChunk, BackendInfo, BuildContext, Channels, Error, PolicyInput, Result, VaPolicy,
+};
 use async_trait::async_trait;
 use candle_core::Device;
 use serde::Deserialize;
@@ -104,6 +106,7 @@ pub struct DiffusionVaPolicy {
     inner: Arc<Mutex<DiffusionPolicy>>,
     cfg: DiffusionVaConfig,
     budget: ActionBudget,
+    reads: Channels,
 }
 
 impl DiffusionVaPolicy {
@@ -125,30 +128,45 @@ impl DiffusionVaPolicy {
             seed: cfg.seed.unwrap_or(ctx.seed()),
         };
         let policy = DiffusionPolicy::load(&cfg.checkpoint, &opts)?;
+        // Colour only when an image feature besides the mask is a camera.
+        let reads = if policy
+            .image_features()
+            .iter()
+            .any(|(name, _)| *name != cfg.mask_feature)
+        {
+            Channels::RGB
+        } else {
+            Channels::NONE
+        };
         Ok(DiffusionVaPolicy {
             inner: Arc::new(Mutex::new(policy)),
+            reads,
             budget: ActionBudget::new(Some(cfg.max_actions)),
             cfg,
         })
     }
 
-    fn observation(&self, policy: &DiffusionPolicy, input: &PolicyInput<'_>) -> Observation {
+    fn observation(
+        &self,
+        policy: &DiffusionPolicy,
+        input: &PolicyInput<'_>,
+    ) -> Result<Observation> {
         let images = policy
             .image_features()
             .iter()
             .map(|(name, f)| {
                 let (c, h, w) = (f.shape[0], f.shape[1], f.shape[2]);
                 if *name == self.cfg.mask_feature {
-                    policy_io::mask_image(input.mask, c, h, w)
+                    Ok(policy_io::mask_image(input.mask, c, h, w))
                 } else {
                     policy_io::rgb_image(input.frame, h, w)
                 }
             })
-            .collect();
-        Observation {
+            .collect::<Result<_>>()?;
+        Ok(Observation {
             images,
             state: policy_io::state_vector(input.joints, self.cfg.units),
-        }
+        })
     }
 }
 
@@ -163,6 +181,10 @@ impl VaPolicy for DiffusionVaPolicy {
             ),
             [],
         )
+    }
+
+    fn reads(&self) -> Channels {
+        self.reads
     }
 
     async fn reset(&mut self) -> Result<()> {
@@ -185,7 +207,7 @@ impl VaPolicy for DiffusionVaPolicy {
                 .inner
                 .lock()
                 .map_err(|_| Error::unexpected("diffusion policy lock poisoned"))?;
-            self.observation(&policy, input)
+            self.observation(&policy, input)?
         };
         let inner = Arc::clone(&self.inner);
         // Inference takes tens of milliseconds to seconds: keep it off the async workers so

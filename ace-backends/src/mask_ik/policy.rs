@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use ace_core::{ActionChunk, BackendInfo, Error, PolicyInput, Result, VaPolicy};
+use ace_core::{ActionChunk, BackendInfo, Channels, Error, PolicyInput, Result, VaPolicy};
 use async_trait::async_trait;
 use serde::Deserialize;
 
@@ -172,6 +172,11 @@ impl VaPolicy for MaskIkPolicy {
             "mask + depth (or the objects' height) → 3-D targets → inverse kinematics",
             [],
         )
+    }
+
+    /// Depth when the camera has it; never colour (the mask says what and where).
+    fn reads(&self) -> Channels {
+        Channels::DEPTH
     }
 
     async fn reset(&mut self) -> Result<()> {

@@ -1,6 +1,6 @@
 //! `Camera` over the MuJoCo world.
 
-use ace_core::{BackendInfo, Camera, Capability, Frame, Result};
+use ace_core::{BackendInfo, Camera, Capability, Channels, Frame, Result};
 use async_trait::async_trait;
 
 use super::config::MujocoCameraConfig;
@@ -51,14 +51,27 @@ impl Camera for MujocoCamera {
     }
 
     async fn capture(&mut self) -> Result<Frame> {
+        self.capture_channels(Channels::ALL).await
+    }
+
+    /// Renders only what `want` names of what the camera is configured to give: one pass for
+    /// depth + segmentation, none of the lit pass when no colour is wanted. A camera that
+    /// renders segmentation reads depth from that pass every time (the same depth whatever is
+    /// asked).
+    async fn capture_channels(&mut self, want: Channels) -> Result<Frame> {
+        let configured = Channels {
+            rgb: true,
+            depth: self.config.depth,
+            segmentation: self.config.segmentation,
+        };
         let mut frame = self
             .world
             .capture(CaptureRequest {
                 camera: self.config.name.clone(),
                 width: self.config.width,
                 height: self.config.height,
-                depth: self.config.depth,
-                segmentation: self.config.segmentation,
+                want: configured.intersection(want),
+                flat_depth: self.config.segmentation,
             })
             .await?;
         if let Some(cal) = &self.calibration {

@@ -7,7 +7,7 @@
 
 use std::num::NonZeroU32;
 
-use ace_core::{Error, Result};
+use ace_core::{Channels, Error, Result};
 use glutin::api::egl::context::PossiblyCurrentContext;
 use glutin::api::egl::device::Device;
 use glutin::api::egl::display::Display;
@@ -86,9 +86,9 @@ impl Gl {
     }
 }
 
-/// One rendered view.
+/// One rendered view: what was asked for.
 pub(crate) struct Images {
-    pub(crate) rgb: Vec<u8>,
+    pub(crate) rgb: Option<Vec<u8>>,
     pub(crate) depth: Option<Vec<f32>>,
     /// Body id + 1 per pixel (0 = nothing, or a world-body geom such as the table).
     pub(crate) segmentation: Option<Vec<u32>>,
@@ -143,13 +143,22 @@ impl Renderer {
         })
     }
 
-    /// Renders camera `cam_id`; depth and segmentation on request.
+    /// Renders camera `cam_id`: the images `want` names, in as few passes as they allow.
+    ///
+    /// Colour needs the lit pass, segmentation its own flat-coloured pass; depth comes with
+    /// either. `flat_depth` (set for a camera that renders segmentation) reads depth from the
+    /// flat pass, so depth + segmentation is one pass and every capture of that camera gives
+    /// the same depth whatever else it asks for. The two passes' depth differs: MuJoCo draws
+    /// the flat pass without multisampling, so its depth is the surface at each pixel centre
+    /// (and agrees with the labels pixel for pixel), while the lit pass's is resolved from an
+    /// anti-aliasing sample off the centre (~0.6 mm on the table; at object edges one can be
+    /// the object and the other the background; `tests/mujoco_world.rs`).
     pub(crate) fn render<M: mujoco_rs::wrappers::mj_model::traits::ModelType>(
         &mut self,
         data: &mut MjData<M>,
         cam_id: usize,
-        want_depth: bool,
-        want_segmentation: bool,
+        want: Channels,
+        flat_depth: bool,
     ) -> Result<Images> {
         self.gl.make_current()?;
         let (w, h) = (self.width as usize, self.height as usize);
@@ -157,13 +166,25 @@ impl Renderer {
         let mut camera = MjvCamera::new_fixed(cam_id);
         self.scene
             .update(data, &self.option, &MjvPerturb::default(), &mut camera);
-        self.scene.render(&vp, &self.context);
-        let mut rgb = vec![0u8; w * h * 3];
-        let mut depth = want_depth.then(|| vec![0f32; w * h]);
-        self.context
-            .read_pixels(Some(&mut rgb), depth.as_deref_mut(), &vp)
-            .map_err(|e| Error::backend(format!("reading pixels: {e}")))?;
-        flip_rows(&mut rgb, h, w * 3);
+        let mut rgb = want.rgb.then(|| vec![0u8; w * h * 3]);
+        let mut depth = want.depth.then(|| vec![0f32; w * h]);
+        let flat_depth = want.depth && (flat_depth || want.segmentation);
+        if want.rgb || (want.depth && !flat_depth) {
+            self.scene.render(&vp, &self.context);
+            let lit_depth = depth.as_deref_mut().filter(|_| !flat_depth);
+            self.context
+                .read_pixels(rgb.as_deref_mut(), lit_depth, &vp)
+                .map_err(|e| Error::backend(format!("reading pixels: {e}")))?;
+        }
+        let segmentation = if want.segmentation || flat_depth {
+            let ids = self.flat_pass(&vp, depth.as_deref_mut().filter(|_| flat_depth))?;
+            want.segmentation.then(|| self.bodies(&ids, data.model()))
+        } else {
+            None
+        };
+        if let Some(rgb) = rgb.as_mut() {
+            flip_rows(rgb, h, w * 3);
+        }
         if let Some(d) = depth.as_mut() {
             flip_rows(d, h, w);
             let (near, far) = (self.near, self.far);
@@ -172,11 +193,6 @@ impl Renderer {
                 *v = near / (1.0 - *v * (1.0 - near / far));
             }
         }
-        let segmentation = if want_segmentation {
-            Some(self.segmentation(&vp, data.model())?)
-        } else {
-            None
-        };
         Ok(Images {
             rgb,
             depth,
@@ -184,23 +200,30 @@ impl Renderer {
         })
     }
 
-    fn segmentation(&mut self, vp: &MjrRectangle, model: &MjModel) -> Result<Vec<u32>> {
+    /// The segmentation pass: each geom drawn flat in a colour encoding its index; reads the
+    /// depth buffer into `depth` too when given (rows bottom-up, as GL gives them).
+    fn flat_pass(&mut self, vp: &MjrRectangle, depth: Option<&mut [f32]>) -> Result<Vec<u8>> {
         let (w, h) = (self.width as usize, self.height as usize);
         let flags = self.scene.flags_mut();
         flags[MjtRndFlag::mjRND_SEGMENT as usize] = 1;
         flags[MjtRndFlag::mjRND_IDCOLOR as usize] = 1;
         self.scene.render(vp, &self.context);
         let mut ids = vec![0u8; w * h * 3];
-        let read = self.context.read_pixels(Some(&mut ids), None, vp);
+        let read = self.context.read_pixels(Some(&mut ids), depth, vp);
         let flags = self.scene.flags_mut();
         flags[MjtRndFlag::mjRND_SEGMENT as usize] = 0;
         flags[MjtRndFlag::mjRND_IDCOLOR as usize] = 0;
         read.map_err(|e| Error::backend(format!("reading segmentation: {e}")))?;
         flip_rows(&mut ids, h, w * 3);
+        Ok(ids)
+    }
+
+    /// The flat pass's colours as body id + 1 per pixel.
+    fn bodies(&self, ids: &[u8], model: &MjModel) -> Vec<u32> {
         // IDCOLOR encodes (index of the scene geom + 1) in RGB; the scene geom names its object.
         let geoms = self.scene.geoms();
         let body_of_geom = model.geom_bodyid();
-        let mut out = Vec::with_capacity(w * h);
+        let mut out = Vec::with_capacity(ids.len() / 3);
         for px in ids.chunks_exact(3) {
             let seg = px[0] as usize | (px[1] as usize) << 8 | (px[2] as usize) << 16;
             let body = if seg == 0 {
@@ -219,7 +242,7 @@ impl Renderer {
             // Body 0 is the world (table, zones, floor): background.
             out.push(if body == 0 { 0 } else { body + 1 });
         }
-        Ok(out)
+        out
     }
 }
 

@@ -10,8 +10,8 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::time::Duration;
 
 use ace_core::{
-    DepthMap, Error, ErrorKind, Frame, Intrinsics, JointCommand, JointLimits, JointState, Result,
-    SegmentationMap,
+    Channels, DepthMap, Error, ErrorKind, Frame, Intrinsics, JointCommand, JointLimits, JointState,
+    Result, SegmentationMap,
 };
 use async_trait::async_trait;
 use mujoco_rs::prelude::*;
@@ -41,8 +41,11 @@ pub(crate) struct CaptureRequest {
     pub(crate) camera: String,
     pub(crate) width: u32,
     pub(crate) height: u32,
-    pub(crate) depth: bool,
-    pub(crate) segmentation: bool,
+    /// The images to render.
+    pub(crate) want: Channels,
+    /// Depth from the segmentation pass (a camera that renders segmentation): see
+    /// `Renderer::render`.
+    pub(crate) flat_depth: bool,
 }
 
 /// The running world thread. Dropping the last handle closes its channel and joins it, so the
@@ -203,8 +206,8 @@ impl SimWorld for WorldHandle {
             camera: frame.camera.clone(),
             width,
             height,
-            depth: false,
-            segmentation: true,
+            want: Channels::SEGMENTATION,
+            flat_depth: true,
         })
         .await?
         .segmentation
@@ -551,9 +554,14 @@ impl World {
             .renderers
             .get_mut(&key)
             .ok_or_else(|| Error::unexpected("renderer"))?;
-        let images = renderer.render(&mut self.data, cam, req.depth, req.segmentation)?;
-        let rgb = image::RgbImage::from_raw(req.width, req.height, images.rgb)
-            .ok_or_else(|| Error::unexpected("rendered RGB has the wrong size"))?;
+        let images = renderer.render(&mut self.data, cam, req.want, req.flat_depth)?;
+        let rgb = images
+            .rgb
+            .map(|px| {
+                image::RgbImage::from_raw(req.width, req.height, px)
+                    .ok_or_else(|| Error::unexpected("rendered RGB has the wrong size"))
+            })
+            .transpose()?;
         let depth = images
             .depth
             .map(|d| DepthMap::new(req.width, req.height, d))

@@ -19,7 +19,7 @@ impl FrameKey {
     pub(crate) fn of(frame: &Frame) -> Self {
         use std::hash::{Hash, Hasher};
         let mut h = std::collections::hash_map::DefaultHasher::new();
-        frame.rgb.as_raw().hash(&mut h);
+        frame.rgb.as_ref().map(|rgb| rgb.as_raw()).hash(&mut h);
         FrameKey {
             size: frame.size(),
             pixels: h.finish(),

@@ -328,7 +328,7 @@ fn decode(
         None => {
             let frame = frame.ok_or_else(|| Error::unexpected("onnx-sam: no frame to encode"))?;
             let (iw, ih) = models.input;
-            let image = placement.image(&frame, cfg.pixel_mean, cfg.pixel_std);
+            let image = placement.image(frame.colour()?, cfg.pixel_mean, cfg.pixel_std);
             let mut out = models.encoder.run(
                 vec![(
                     cfg.encoder_input.as_str(),
@@ -539,7 +539,12 @@ impl Grounder for OnnxSamGrounder {
         // The encoder needs the image only on a new frame; the copy is what the blocking
         // thread may own.
         let copy = (!cached)
-            .then(|| Frame::from_rgb(frame.camera.clone(), frame.sequence, frame.rgb.clone()));
+            .then(|| {
+                frame
+                    .colour()
+                    .map(|rgb| Frame::from_rgb(frame.camera.clone(), frame.sequence, rgb.clone()))
+            })
+            .transpose()?;
         let cfg = self.cfg.clone();
         let points = query.points.clone();
         let runs = self.encoder_runs.clone();

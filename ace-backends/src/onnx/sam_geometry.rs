@@ -1,7 +1,7 @@
 //! Where a frame sits in a SAM encoder's input, and the way back: image pre-processing, point
 //! prompts in input pixels, and mask pixels for frame pixels.
 
-use ace_core::{Frame, PixelPoint};
+use ace_core::PixelPoint;
 use serde::Deserialize;
 
 /// How a frame is fitted into the encoder's input.
@@ -50,10 +50,10 @@ impl Placement {
     /// The encoder input `f32[3, H, W]`: the frame resized as SAM's preprocessing does
     /// (Pillow's antialiased bilinear, rounded to bytes: [`super::sam_resize`]), then
     /// `(v − mean) / std` per channel on the 0..255 scale, zero padding after normalising.
-    pub fn image(&self, frame: &Frame, mean: [f32; 3], std: [f32; 3]) -> Vec<f32> {
+    pub fn image(&self, rgb: &image::RgbImage, mean: [f32; 3], std: [f32; 3]) -> Vec<f32> {
         let (iw, ih) = self.input;
         let (rw, rh) = self.resized;
-        let resized = super::sam_resize::resize_bilinear(&frame.rgb, rw, rh);
+        let resized = super::sam_resize::resize_bilinear(rgb, rw, rh);
         let mut out = vec![0f32; 3 * iw * ih];
         for y in 0..rh {
             for x in 0..rw {

@@ -150,10 +150,11 @@ impl OpenAiPlanner {
         if !self.cfg.vision {
             return;
         }
-        let Some(frame) = frame else { return };
+        let Some(rgb) = frame.and_then(|f| f.rgb.as_ref()) else {
+            return;
+        };
         let mut png = Vec::new();
-        if frame
-            .rgb
+        if rgb
             .write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png)
             .is_err()
         {

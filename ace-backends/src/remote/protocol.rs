@@ -73,8 +73,9 @@ impl WireFrame {
     /// Encodes a frame (with its depth when `with_depth` and it has one).
     pub fn encode(frame: &Frame, encoding: ImageEncoding, with_depth: bool) -> Result<Self> {
         let (w, h) = frame.size();
+        let rgb = frame.colour()?;
         let image = match encoding {
-            ImageEncoding::Rgb8 => b64().encode(frame.rgb.as_raw()),
+            ImageEncoding::Rgb8 => b64().encode(rgb.as_raw()),
             ImageEncoding::Png => {
                 let mut png = Vec::new();
                 image::codecs::png::PngEncoder::new_with_quality(
@@ -82,7 +83,7 @@ impl WireFrame {
                     image::codecs::png::CompressionType::Fast,
                     image::codecs::png::FilterType::Sub,
                 )
-                .write_image(frame.rgb.as_raw(), w, h, image::ExtendedColorType::Rgb8)
+                .write_image(rgb.as_raw(), w, h, image::ExtendedColorType::Rgb8)
                 .map_err(|e| Error::unexpected(format!("PNG encoding: {e}")))?;
                 b64().encode(png)
             }
@@ -158,7 +159,7 @@ impl WireFrame {
             camera: self.camera.clone(),
             sequence: self.sequence,
             timestamp: std::time::Duration::from_secs_f64(self.timestamp_s.max(0.0)),
-            rgb,
+            rgb: Some(rgb),
             depth,
             segmentation: None,
             intrinsics: self.intrinsics,

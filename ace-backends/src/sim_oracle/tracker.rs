@@ -1,7 +1,7 @@
 //! `[tracker] kind = "sim-oracle"`: follows the picked object through the segmentation.
 
 use ace_core::{
-    BackendInfo, Capability, Error, ErrorKind, Frame, GoalMask, Result, Track, Tracker,
+    BackendInfo, Capability, Channels, Error, ErrorKind, Frame, GoalMask, Result, Track, Tracker,
 };
 use async_trait::async_trait;
 use serde::Deserialize;
@@ -42,6 +42,10 @@ impl Tracker for SimOracleTracker {
             "follows objects through simulator segmentation",
             [Capability::GroundTruth],
         )
+    }
+
+    fn reads(&self) -> Channels {
+        Channels::SEGMENTATION
     }
 
     async fn start(&mut self, frame: &Frame, mask: &GoalMask) -> Result<()> {

@@ -8,8 +8,8 @@
 //! symbol, so a `+` turned 45° stays a `+` (its arms run along the edges; a `×`'s run along the
 //! diagonals) and the classifier has four views per symbol to learn instead of a continuum.
 
-use ace_core::Frame;
 use ace_core::image::{Rgb, RgbImage};
+use ace_core::{Frame, Result};
 use nalgebra::{Point3, Vector3};
 
 use super::proposals::Proposal;
@@ -26,11 +26,13 @@ const SIDE_RANGE: (f64, f64) = (0.01, 0.06);
 
 /// The proposal's top face, `CONTEXT` × its side, sampled bilinearly from the frame on a
 /// [`CROP_SIZE`]² grid along the face's axes at the face's height. Points that project outside
-/// the frame are black. A frame without extrinsics gives a black crop (proposals need them).
-pub fn crop(frame: &Frame, proposal: &Proposal) -> RgbImage {
+/// the frame are black. A frame without extrinsics gives a black crop (proposals need them);
+/// one without colour is an error.
+pub fn crop(frame: &Frame, proposal: &Proposal) -> Result<RgbImage> {
+    let rgb = frame.colour()?;
     let mut out = RgbImage::new(CROP_SIZE, CROP_SIZE);
     let Some(ext) = frame.extrinsics else {
-        return out;
+        return Ok(out);
     };
     let to_camera = ext.inverse();
     let f = proposal.face;
@@ -45,11 +47,11 @@ pub fn crop(frame: &Frame, proposal: &Proposal) -> RgbImage {
             // Crop rows run along −e2: the face as seen from above (x right, y up), not mirrored.
             let p: Point3<f64> = f.centre + e1 * (u * span) - e2 * (v * span);
             if let Some(px) = frame.intrinsics.project(&(to_camera * p)) {
-                out.put_pixel(i, j, bilinear(&frame.rgb, px.x, px.y));
+                out.put_pixel(i, j, bilinear(rgb, px.x, px.y));
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// The colour at a sub-pixel position (pixel centres at integer coordinates); black outside.

@@ -146,7 +146,10 @@ impl TabletopGrounder {
             return Ok(seen.clone());
         }
         let proposals = propose(frame, &self.cfg.proposals)?;
-        let crops: Vec<_> = proposals.iter().map(|p| crop(frame, p)).collect();
+        let crops = proposals
+            .iter()
+            .map(|p| crop(frame, p))
+            .collect::<Result<Vec<_>>>()?;
         let probabilities = self.with_classifier(|c| c.classify(&crops))?;
         let seen = Arc::new(
             proposals

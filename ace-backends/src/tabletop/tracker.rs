@@ -18,8 +18,8 @@
 //! frame (more for every frame it stayed unseen).
 
 use ace_core::{
-    BBox, BackendInfo, BinaryMask, Error, ErrorKind, Frame, GoalMask, PixelPoint, Provenance,
-    Result, Track, Tracker,
+    BBox, BackendInfo, BinaryMask, Channels, Error, ErrorKind, Frame, GoalMask, PixelPoint,
+    Provenance, Result, Track, Tracker,
 };
 use async_trait::async_trait;
 use nalgebra::{Isometry3, Point3};
@@ -149,14 +149,14 @@ fn geometry(frame: &Frame) -> Result<(&ace_core::DepthMap, Isometry3<f64>)> {
 
 /// The object's face colour: the median chromaticity and brightness of its lit pixels (the
 /// printed symbol and shadows are dark and left out).
-fn colour_of(frame: &Frame, region: &BinaryMask) -> Option<Colour> {
+fn colour_of(rgb: &image::RgbImage, region: &BinaryMask) -> Option<Colour> {
     let (mut rs, mut gs, mut sums) = (Vec::new(), Vec::new(), Vec::new());
     for (i, &m) in region.as_bytes().iter().enumerate() {
         if m == 0 {
             continue;
         }
         let (x, y) = (i as u32 % region.width(), i as u32 / region.width());
-        let p = frame.rgb.get_pixel(x, y).0.map(f32::from);
+        let p = rgb.get_pixel(x, y).0.map(f32::from);
         let s = p[0] + p[1] + p[2];
         if s >= DARK {
             rs.push(p[0] / s);
@@ -209,7 +209,7 @@ impl TabletopTracker {
         let (w, _) = frame.size();
         let mut own = Vec::new();
         let mut other = Vec::new();
-        for ((i, px), point) in frame.rgb.pixels().enumerate().zip(&points) {
+        for ((i, px), point) in frame.colour()?.pixels().enumerate().zip(&points) {
             let (x, y) = (i as u32 % w, i as u32 / w);
             let Some(point) = point else { continue };
             if point.z - self.cfg.table_z < self.cfg.min_height {
@@ -248,6 +248,7 @@ impl TabletopTracker {
         window: BBox,
     ) -> Result<Option<(BinaryMask, Point3<f64>)>> {
         let (depth, ext) = geometry(frame)?;
+        let rgb = frame.colour()?;
         let (ww, wh) = (window.width() as usize, window.height() as usize);
         let n = ww * wh;
         let mut points: Vec<Option<Point3<f64>>> = vec![None; n];
@@ -264,7 +265,7 @@ impl TabletopTracker {
                 let i = wy * ww + wx;
                 points[i] = Some(p);
                 above[i] = p.z - self.cfg.table_z >= self.cfg.min_height;
-                member[i] = above[i] && self.matches(&st.colour, frame.rgb.get_pixel(x, y).0);
+                member[i] = above[i] && self.matches(&st.colour, rgb.get_pixel(x, y).0);
             }
         }
         let regions = components(&member, &points, ww, wh, self.cfg.max_step);
@@ -395,13 +396,17 @@ impl Tracker for TabletopTracker {
         )
     }
 
+    fn reads(&self) -> Channels {
+        Channels::RGB.union(Channels::DEPTH)
+    }
+
     async fn start(&mut self, frame: &Frame, mask: &GoalMask) -> Result<()> {
         geometry(frame)?;
         let pick = mask.pick();
         let b = pick
             .bbox()
             .ok_or_else(|| Error::perception("cannot track an empty pick region"))?;
-        let mut colour = colour_of(frame, &pick).ok_or_else(|| {
+        let mut colour = colour_of(frame.colour()?, &pick).ok_or_else(|| {
             Error::perception("the pick region shows too few lit pixels to learn its colour")
         })?;
         colour.tolerance = self.tolerance_for(frame, &pick, colour)?;

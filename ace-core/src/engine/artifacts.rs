@@ -28,11 +28,12 @@ impl Run {
         object.position = region.centroid();
         object.last_mask = Some(region.clone());
         self.commit(Record::ObjectUpserted { object }).await?;
-        let mean_rgb = mean_colour(frame, &region);
+        let rgb = frame.colour()?;
+        let mean_rgb = mean_colour(rgb, &region);
         let artifact = match region.bbox() {
             Some(b) => {
-                let crop = image::imageops::crop_imm(&frame.rgb, b.x0, b.y0, b.width(), b.height())
-                    .to_image();
+                let crop =
+                    image::imageops::crop_imm(rgb, b.x0, b.y0, b.width(), b.height()).to_image();
                 let png = encode_png(&crop)?;
                 let name = format!("appearance/{id}-{}.png", frame.sequence);
                 self.parts
@@ -72,7 +73,7 @@ impl Run {
         if self.parts.config.save_frames {
             let overlay = crate::picture::review_picture(
                 mask,
-                &frame.rgb,
+                frame.colour()?,
                 &format!("{step} attempt {attempt} {tag}: {caption}"),
             )?;
             store
@@ -87,11 +88,11 @@ impl Run {
     }
 }
 
-pub(super) fn mean_colour(frame: &Frame, region: &BinaryMask) -> [u8; 3] {
+pub(super) fn mean_colour(rgb: &image::RgbImage, region: &BinaryMask) -> [u8; 3] {
     let mut sum = [0u64; 3];
     let mut n = 0u64;
-    if region.size() == frame.size() {
-        for (x, y, px) in frame.rgb.enumerate_pixels() {
+    if region.size() == rgb.dimensions() {
+        for (x, y, px) in rgb.enumerate_pixels() {
             if region.get(x, y) {
                 for (s, &v) in sum.iter_mut().zip(&px.0) {
                     *s += v as u64;

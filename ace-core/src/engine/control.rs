@@ -8,7 +8,7 @@ use tokio_util::sync::CancellationToken;
 use super::perception::Perception;
 use super::{Emitter, Parts, spawn_child};
 use crate::error::{Error, ErrorKind, Result};
-use crate::frame::Frame;
+use crate::frame::{Channels, Frame};
 use crate::mask::GoalMask;
 use crate::traits::{PolicyInput, Track};
 
@@ -82,6 +82,9 @@ impl Control {
             let arm_info = &parts.arm_info;
             let mut policy = parts.policy.lock().await;
             policy.reset().await?;
+            // Frames while executing carry what the policy and tracker read, and colour for
+            // anyone watching the live view.
+            let policy_reads = policy.reads();
             let (mut frame, mut mask) = (frame, mask);
             let mut ticks = 0u32;
             let mut lost = 0u32;
@@ -122,7 +125,12 @@ impl Control {
                     ticks += 1;
                     let latest = if lockstep {
                         if ticks.is_multiple_of(cfg.track_every) {
-                            Some(perception.step().await?)
+                            let want = if parts.view.receiver_count() > 0 {
+                                policy_reads.union(Channels::RGB)
+                            } else {
+                                policy_reads
+                            };
+                            Some(perception.step(want).await?)
                         } else {
                             None
                         }

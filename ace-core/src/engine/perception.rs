@@ -9,7 +9,7 @@ use std::sync::Arc;
 use tokio::sync::{mpsc, oneshot, watch};
 
 use crate::error::{Error, ErrorKind, Result};
-use crate::frame::Frame;
+use crate::frame::{Channels, Frame};
 use crate::mask::GoalMask;
 use crate::traits::{Camera, Track, Tracker};
 
@@ -24,7 +24,7 @@ enum Command {
         free_running: bool,
         reply: oneshot::Sender<Result<()>>,
     },
-    Step(oneshot::Sender<Result<(Arc<Frame>, Track)>>),
+    Step(Channels, oneshot::Sender<Result<(Arc<Frame>, Track)>>),
     Halt(oneshot::Sender<()>),
 }
 
@@ -41,10 +41,15 @@ pub(crate) struct Perception {
 /// Frames the camera may drop in a row before capture fails.
 const CAPTURE_TRIES: u32 = 3;
 
-async fn capture(camera: &mut dyn Camera) -> Result<Arc<Frame>> {
+/// A frame with every image (`want` `None`), or with at least those in `want`.
+async fn capture(camera: &mut dyn Camera, want: Option<Channels>) -> Result<Arc<Frame>> {
     let mut last = None;
     for _ in 0..CAPTURE_TRIES {
-        match camera.capture().await {
+        let frame = match want {
+            None => camera.capture().await,
+            Some(w) => camera.capture_channels(w).await,
+        };
+        match frame {
             Ok(f) => return Ok(Arc::new(f)),
             Err(e) if e.is_retryable() => last = Some(e),
             Err(e) => return Err(e),
@@ -70,7 +75,7 @@ impl Perception {
                         Ok(c) => Some(c),
                         Err(mpsc::error::TryRecvError::Empty) => {
                             let r = async {
-                                let f = capture(camera.as_mut()).await?;
+                                let f = capture(camera.as_mut(), None).await?;
                                 let t = tracker.step(&f).await?;
                                 Ok::<_, Error>((f, t))
                             }
@@ -92,7 +97,7 @@ impl Perception {
                 let Some(cmd) = cmd else { break };
                 match cmd {
                     Command::Capture(reply) => {
-                        let _ = reply.send(capture(camera.as_mut()).await);
+                        let _ = reply.send(capture(camera.as_mut(), None).await);
                     }
                     Command::Start {
                         frame,
@@ -105,9 +110,10 @@ impl Perception {
                         let _ = latest_tx.send(Some((frame, Track::Visible { mask })));
                         let _ = reply.send(r);
                     }
-                    Command::Step(reply) => {
+                    Command::Step(want, reply) => {
                         let r = async {
-                            let f = capture(camera.as_mut()).await?;
+                            let want = want.union(tracker.reads());
+                            let f = capture(camera.as_mut(), Some(want)).await?;
                             let t = tracker.step(&f).await?;
                             Ok((f, t))
                         }
@@ -156,9 +162,10 @@ impl Perception {
         .await?
     }
 
-    /// Lock-step: capture and track now.
-    pub(crate) async fn step(&self) -> Result<(Arc<Frame>, Track)> {
-        self.ask(Command::Step).await?
+    /// Lock-step: capture and track now; the frame carries at least `want` and what the
+    /// tracker reads.
+    pub(crate) async fn step(&self, want: Channels) -> Result<(Arc<Frame>, Track)> {
+        self.ask(|reply| Command::Step(want, reply)).await?
     }
 
     /// Free-running: the latest result.

@@ -10,7 +10,7 @@ use std::time::Instant;
 use super::control::{Control, Executed};
 use super::{Run, place};
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Channels, Frame};
 use crate::mask::{BinaryMask, GoalMask, MaskRole, PixelPoint, Provenance};
 use crate::memory::{Placement, Record};
 use crate::outcome::Outcome;
@@ -470,7 +470,8 @@ impl Run {
         object_id: Option<&ObjectId>,
         zone: Option<&str>,
     ) -> Result<(Outcome, Option<BinaryMask>, Option<f32>)> {
-        let (frame, track) = self.perception.step().await?;
+        // Every image: the grounder may look again, and the frame is journaled.
+        let (frame, track) = self.perception.step(Channels::ALL).await?;
         let tracked_confidence = match &track {
             Track::Visible { mask } => Some(mask.confidence),
             Track::Lost => None,

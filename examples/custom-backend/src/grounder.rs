@@ -3,7 +3,7 @@
 //! No model and no simulator ground truth: every pixel's chromaticity (`r/(r+g+b)`,
 //! `g/(r+g+b)`) and brightness are compared with the colours in the config; matching pixels are
 //! split into 4-connected blobs, small blobs are dropped and holes (the glyph printed on a cube)
-//! are filled. It reads only `frame.rgb` — never `frame.segmentation` — so it works on a real
+//! are filled. It reads only the colour image — never `frame.segmentation` — so it works on a real
 //! camera once the colours are measured there.
 
 use std::collections::VecDeque;
@@ -140,7 +140,10 @@ impl ColourCubesGrounder {
     fn blobs(&self, frame: &Frame, colour: [u8; 3], tolerance: f32) -> Vec<Blob> {
         let (w, h) = frame.size();
         let reference = Reference::of(colour);
-        let raw = frame.rgb.as_raw();
+        let Ok(rgb) = frame.colour() else {
+            return Vec::new();
+        };
+        let raw = rgb.as_raw();
         let n = (w * h) as usize;
         // Distance to the reference where a pixel matches, else NaN.
         let mut dist = vec![f32::NAN; n];
