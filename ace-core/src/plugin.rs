@@ -94,11 +94,17 @@ pub const TARGET: &str = env!("ACE_TARGET");
 pub const FEATURES: &str = FEATURES_C.split_at(FEATURES_C.len() - 1).0;
 
 /// A fingerprint of the sizes and alignments of the types that cross the boundary (including
-/// those of ace-core's dependencies that appear in them, such as `toml::Table`), so a host and
-/// plugin that resolved different dependency versions or features are refused.
-pub const LAYOUT: u64 = layout();
+/// those of ace-core's dependencies that appear in them, such as `toml::Table`) and of
+/// ace-core's public API listing (`public-api.txt`, which `cargo xtask api` keeps current), so
+/// a host and plugin that resolved different dependency versions or features, or were built
+/// from ace-cores whose traits differ under the same version number (a new method moves every
+/// vtable slot after it), are refused.
+pub const LAYOUT: u64 = layout(PUBLIC_API);
 
-const fn layout() -> u64 {
+/// The public API listing folded into [`LAYOUT`].
+const PUBLIC_API: &[u8] = include_bytes!("../public-api.txt");
+
+const fn layout(api: &[u8]) -> u64 {
     use std::mem::{align_of, size_of};
     macro_rules! sizes {
         ($($t:ty),* $(,)?) => { [$(size_of::<$t>() as u64 * 64 + align_of::<$t>() as u64),*] };
@@ -140,6 +146,12 @@ const fn layout() -> u64 {
     let mut i = 0;
     while i < parts.len() {
         h ^= parts[i];
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        i += 1;
+    }
+    let mut i = 0;
+    while i < api.len() {
+        h ^= api[i] as u64;
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
         i += 1;
     }
@@ -326,8 +338,10 @@ pub fn check(plugin: &PluginInfo) -> Result<()> {
     }
     if diffs.is_empty() && plugin.layout != host.layout {
         diffs.push(format!(
-            "type layouts differ (fingerprint {:016x} vs {:016x}): the two builds resolved \
-             different versions or features of ace-core's dependencies; use the host's Cargo.lock",
+            "type layouts or ace-core's API differ (fingerprint {:016x} vs {:016x}): the two \
+             builds come from different ace-core sources, or resolved different versions or \
+             features of its dependencies; build the plugin from the host's ace-core and \
+             Cargo.lock",
             plugin.layout, host.layout
         ));
     }
@@ -834,7 +848,14 @@ mod tests {
         })
         .unwrap_err()
         .to_string();
-        assert!(e.contains("layouts differ"), "{e}");
+        assert!(e.contains("API differ"), "{e}");
+        // One more provided trait method is another fingerprint.
+        assert_eq!(LAYOUT, layout(PUBLIC_API));
+        let mut more = PUBLIC_API.to_vec();
+        more.extend_from_slice(
+            b"trait-fn ace_core::traits::Camera::new_method(&self) (provided)\n",
+        );
+        assert_ne!(layout(&more), LAYOUT);
     }
 
     fn reg_ok(r: &mut Registry) {
