@@ -345,8 +345,16 @@ impl BinaryMask {
 
     /// Parses [`BinaryMask::to_rle`]'s form, checking the runs add up to the size.
     pub fn from_rle(s: &str) -> Result<Self> {
-        let m = GoalMask::from_rle(&s.replace("1*", "p*"))?;
-        Ok(m.pick())
+        let (width, height, data) = unrle(s, |v| match v {
+            "0" => Some(0),
+            "1" => Some(1),
+            _ => None,
+        })?;
+        Ok(BinaryMask {
+            width,
+            height,
+            data,
+        })
     }
 }
 
@@ -361,6 +369,41 @@ impl<'de> Deserialize<'de> for BinaryMask {
         let s = String::deserialize(d)?;
         BinaryMask::from_rle(&s).map_err(serde::de::Error::custom)
     }
+}
+
+/// Decodes [`rle`]'s form: each run's symbol through `value`, the runs adding up to `W×H`.
+/// The decoded bytes are only ever `value`'s, so callers need not check them again (journal
+/// resume decodes every mask it replays; a second pass over each was a third of its time).
+fn unrle(s: &str, value: impl Fn(&str) -> Option<u8>) -> Result<(u32, u32, Vec<u8>)> {
+    let bad = |why: String| Error::new(ErrorKind::Perception, format!("bad mask RLE: {why}"));
+    let (size, runs) = s
+        .split_once(':')
+        .ok_or_else(|| bad("missing `WxH:` prefix".into()))?;
+    let (w, h) = size
+        .split_once('x')
+        .ok_or_else(|| bad(format!("size `{size}` is not WxH")))?;
+    let w: u32 = w.parse().map_err(|_| bad(format!("width `{w}`")))?;
+    let h: u32 = h.parse().map_err(|_| bad(format!("height `{h}`")))?;
+    let len = w as usize * h as usize;
+    let mut data = Vec::with_capacity(len);
+    for run in runs.split_whitespace() {
+        let (v, n) = run
+            .split_once('*')
+            .ok_or_else(|| bad(format!("run `{run}`")))?;
+        let v = value(v).ok_or_else(|| bad(format!("value `{v}`")))?;
+        let n: usize = n.parse().map_err(|_| bad(format!("count in `{run}`")))?;
+        if data.len() + n > len {
+            return Err(bad("runs exceed the mask size".into()));
+        }
+        data.resize(data.len() + n, v);
+    }
+    if data.len() != len {
+        return Err(bad(format!(
+            "runs cover {} of the {w}×{h} mask's {len} pixels",
+            data.len()
+        )));
+    }
+    Ok((w, h, data))
 }
 
 /// `WxH:` then `symbol*count` runs, the run-length form both mask types write.
@@ -677,33 +720,20 @@ impl GoalMask {
 
     /// Parses [`GoalMask::to_rle`]'s form back, checking the runs add up to the size.
     pub fn from_rle(s: &str) -> Result<Self> {
-        let bad = |why: String| Error::new(ErrorKind::Perception, format!("bad mask RLE: {why}"));
-        let (size, runs) = s
-            .split_once(':')
-            .ok_or_else(|| bad("missing `WxH:` prefix".into()))?;
-        let (w, h) = size
-            .split_once('x')
-            .ok_or_else(|| bad(format!("size `{size}` is not WxH")))?;
-        let w: u32 = w.parse().map_err(|_| bad(format!("width `{w}`")))?;
-        let h: u32 = h.parse().map_err(|_| bad(format!("height `{h}`")))?;
-        let mut data = Vec::with_capacity(w as usize * h as usize);
-        for run in runs.split_whitespace() {
-            let (v, n) = run
-                .split_once('*')
-                .ok_or_else(|| bad(format!("run `{run}`")))?;
-            let v = match v {
-                "0" => 0,
-                "p" => PICK_VALUE,
-                "P" => PLACE_VALUE,
-                other => return Err(bad(format!("value `{other}`"))),
-            };
-            let n: usize = n.parse().map_err(|_| bad(format!("count in `{run}`")))?;
-            if data.len() + n > w as usize * h as usize {
-                return Err(bad("runs exceed the mask size".into()));
-            }
-            data.resize(data.len() + n, v);
-        }
-        Self::from_gray(w, h, data)
+        let (width, height, data) = unrle(s, |v| match v {
+            "0" => Some(0),
+            "p" => Some(PICK_VALUE),
+            "P" => Some(PLACE_VALUE),
+            _ => None,
+        })?;
+        Ok(GoalMask {
+            width,
+            height,
+            data,
+            provenance: Provenance::Grounder,
+            confidence: 1.0,
+            frame_id: 0,
+        })
     }
 }
 
@@ -912,6 +942,15 @@ mod tests {
         assert!(GoalMask::from_rle("2x2:0*5").is_err());
         assert!(GoalMask::from_rle("2x2:0*3").is_err());
         assert!(GoalMask::from_rle("2x2:q*4").is_err());
+        assert!(
+            GoalMask::from_rle("2x2:1*4").is_err(),
+            "binary symbols are not goal ones"
+        );
+        let b = m.pick();
+        assert_eq!(BinaryMask::from_rle(&b.to_rle()).unwrap(), b);
+        assert!(BinaryMask::from_rle("2x2:p*4").is_err());
+        assert!(BinaryMask::from_rle("2x2:1*3").is_err());
+        assert!(BinaryMask::from_rle("2x2:1*2 0*3").is_err());
         let json = serde_json::to_string(&m).unwrap();
         let back: GoalMask = serde_json::from_str(&json).unwrap();
         assert_eq!(back, m);
