@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use ace_backends::kinematics::{GRIPPER_RANGE, JOINT_NAMES};
 use ace_backends::mujoco::{MujocoArmConfig, scene};
-use ace_core::{BuildContext, JointCommand, Registry, Slot, SlotConfig};
+use ace_core::{BuildContext, Channels, JointCommand, Registry, Slot, SlotConfig};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
@@ -92,21 +92,25 @@ fn run(n: usize, seed: u64, (w, h): (u32, u32), frames: usize, sends: usize) -> 
         }
     }
     out.insert("send_ms".into(), median(times).into());
-    for (name, depth, seg) in [
-        ("rgb", false, false),
-        ("rgb+depth", true, false),
-        ("rgb+segmentation", false, true),
-        ("rgb+depth+segmentation", true, true),
+    // (row, camera keys, what a capture asks for): the last row is the oracle stack's
+    // execution frame (no colour: one flat pass gives labels and depth).
+    let lean = Channels::DEPTH.union(Channels::SEGMENTATION);
+    for (name, depth, seg, want) in [
+        ("rgb", false, false, Channels::ALL),
+        ("rgb+depth", true, false, Channels::ALL),
+        ("rgb+segmentation", false, true, Channels::ALL),
+        ("rgb+depth+segmentation", true, true, Channels::ALL),
+        ("depth+segmentation", true, true, lean),
     ] {
         let keys: toml::Table = toml::from_str(&format!(
             "width = {w}\nheight = {h}\ndepth = {depth}\nsegmentation = {seg}\n"
         ))?;
         let mut cam = r.build_camera(&SlotConfig::new(Slot::Camera, "mujoco", keys), &ctx)?;
-        rt.block_on(cam.capture())?;
+        rt.block_on(cam.capture_channels(want))?;
         let mut times = Vec::with_capacity(frames);
         for _ in 0..frames {
             let t = Instant::now();
-            rt.block_on(cam.capture())?;
+            rt.block_on(cam.capture_channels(want))?;
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
         out.insert(format!("{name}_ms"), median(times).into());

@@ -14,7 +14,9 @@ gripper open, 100 settling steps) and times:
   `mj_step`s (ace: one `Arm::send`, which also clamps, checks and journals nothing);
 - rendering, at each size: `Renderer.update_scene` + `render` per image. Python's renderer
   gives one image per render, so "rgb+depth" there is two renders and "rgb+depth+segmentation"
-  three; ace reads RGB and depth from one render and segmentation from a second.
+  three; ace reads RGB and depth from one render and segmentation (with depth, for a camera
+  that renders segmentation) from a second, and "depth+segmentation" (the oracle stack's
+  execution frame, no colour) is one render for ace and two for Python.
 
 Rounds alternate which side goes first so machine load hits both; each row reports the
 median over rounds of each side's median, and the ratio ace / Python (< 1: ace is faster).
@@ -32,7 +34,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 SIZES = ((320, 240), (640, 480))
-ROWS = ("rgb", "rgb+depth", "rgb+segmentation", "rgb+depth+segmentation")
+ROWS = ("rgb", "rgb+depth", "rgb+segmentation", "rgb+depth+segmentation", "depth+segmentation")
 
 
 def python_side(state, frames, sends):
