@@ -68,6 +68,19 @@ pub(super) struct Moments {
 }
 
 impl Moments {
+    /// No pixel yet: the bounding box inverted so the first pixel sets it.
+    const NONE: Moments = Moments {
+        n: 0,
+        sx: 0,
+        sy: 0,
+        bbox: BBox {
+            x0: u32::MAX,
+            y0: u32::MAX,
+            x1: 0,
+            y1: 0,
+        },
+    };
+
     /// The mean pixel position, `None` when there is no pixel.
     pub(super) fn centroid(&self) -> Option<PixelPoint> {
         (self.n > 0).then(|| {
@@ -166,17 +179,7 @@ const BYTE_SUMS: ([u8; 256], [u8; 256]) = {
 /// 640×480 (docs/benchmarks.md).
 pub(super) fn moments(data: &[u8], width: u32, pixels: Pixels) -> Moments {
     let w = width as usize;
-    let mut m = Moments {
-        n: 0,
-        sx: 0,
-        sy: 0,
-        bbox: BBox {
-            x0: u32::MAX,
-            y0: u32::MAX,
-            x1: 0,
-            y1: 0,
-        },
-    };
+    let mut m = Moments::NONE;
     if w == 0 {
         return m;
     }
@@ -242,17 +245,7 @@ mod tests {
     }
 
     fn brute(data: &[u8], w: usize, inside: impl Fn(u8) -> bool) -> Moments {
-        let mut m = Moments {
-            n: 0,
-            sx: 0,
-            sy: 0,
-            bbox: BBox {
-                x0: u32::MAX,
-                y0: u32::MAX,
-                x1: 0,
-                y1: 0,
-            },
-        };
+        let mut m = Moments::NONE;
         for (i, &p) in data.iter().enumerate() {
             if inside(p) {
                 let (x, y) = ((i % w) as u32, (i / w) as u32);
