@@ -122,6 +122,11 @@ impl Tracker for TrackerProbe {
         self.inner.info()
     }
 
+    /// The probed tracker's: the probe reads the truth from the world, not from the frame.
+    fn reads(&self) -> ace_core::Channels {
+        self.inner.reads()
+    }
+
     async fn start(&mut self, frame: &Frame, mask: &GoalMask) -> Result<()> {
         self.inner.start(frame, mask).await?;
         let seg = self.labels(frame).await?;
