@@ -90,7 +90,7 @@ pub struct WorldState {
     pub(crate) pending: Option<Transfer>,
     /// Frames captured so far.
     pub frames: u64,
-    /// What each capture asked the camera for, in order ([`Channels::ALL`] for a plain
+    /// What each capture asked the camera for, in order ([`ace_core::Channels::ALL`] for a plain
     /// `capture`).
     pub asked: Vec<ace_core::Channels>,
     /// What happened, in order (`"review …"`, `"approve …"`, `"send"`, `"stop"`, …), shared by
