@@ -228,6 +228,8 @@ struct World {
     gripper_ctrl: usize,
     grasp_site: usize,
     cube_bodies: Vec<(usize, usize, usize)>, // (body, qpos address, dof address) of each cube
+    /// Segmentation id (body id + 1) → body name, for every named body but the world's.
+    labels: BTreeMap<u32, String>,
     arm_dof: [usize; ARM_JOINTS],
     ticks: u64,
     captures: u64,
@@ -293,6 +295,13 @@ impl World {
             let j = id(&model, jnt, &format!("{}_joint", c.spec.id), "joint", path)?;
             cube_bodies.push((b, qposadr[j] as usize, dofadr[j] as usize));
         }
+        // The model's names do not change: the segmentation's id → name table is made once.
+        let labels = (1..model.ffi().nbody as usize)
+            .filter_map(|b| {
+                let name = model.id_to_name(MjtObjBase::mjOBJ_BODY, b)?;
+                Some((b as u32 + 1, name.to_string()))
+            })
+            .collect();
         // Start at the rest pose, holding it, gripper open.
         {
             let qpos = data.qpos_mut();
@@ -322,6 +331,7 @@ impl World {
             gripper_ctrl,
             grasp_site,
             cube_bodies,
+            labels,
             ticks: 0,
             captures: 0,
             faults: FaultState::default(),
@@ -568,17 +578,7 @@ impl World {
             .transpose()?;
         let segmentation = match images.segmentation {
             Some(ids) => {
-                let mut labels = BTreeMap::new();
-                for &(b, _, _) in &self.cube_bodies {
-                    if let Some(n) = self.model.id_to_name(MjtObjBase::mjOBJ_BODY, b) {
-                        labels.insert(b as u32 + 1, n.to_string());
-                    }
-                }
-                for b in 1..self.model.ffi().nbody as usize {
-                    if let Some(n) = self.model.id_to_name(MjtObjBase::mjOBJ_BODY, b) {
-                        labels.entry(b as u32 + 1).or_insert_with(|| n.to_string());
-                    }
-                }
+                let labels = self.labels.clone();
                 Some(SegmentationMap::new(req.width, req.height, ids, labels)?)
             }
             None => None,
