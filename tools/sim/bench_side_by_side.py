@@ -33,6 +33,9 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import render_bench  # noqa: E402  (its render(): one image of a mode, as timed there)
+
 SIZES = ((320, 240), (640, 480))
 ROWS = ("rgb", "rgb+depth", "rgb+segmentation", "rgb+depth+segmentation", "depth+segmentation")
 
@@ -68,14 +71,7 @@ def python_side(state, frames, sends):
         r = mujoco.Renderer(m, h, w)
 
         def one(mode):
-            r.disable_depth_rendering()
-            r.disable_segmentation_rendering()
-            if mode == "depth":
-                r.enable_depth_rendering()
-            elif mode == "segmentation":
-                r.enable_segmentation_rendering()
-            r.update_scene(d, camera="front")
-            return r.render()
+            return render_bench.render(r, d, mode)
 
         for row in ROWS:
             modes = row.split("+")

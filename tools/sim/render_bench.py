@@ -20,19 +20,23 @@ REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 SCENE = os.path.join(REPO, "assets", "scenes", "number_cubes.xml")
 
 
-def bench(r, d, frames, mode):
+def render(r, d, mode, camera="front"):
+    """One image of `mode` ("rgb", "depth" or "seg"/"segmentation"): update_scene + render."""
     r.disable_depth_rendering()
     r.disable_segmentation_rendering()
     if mode == "depth":
         r.enable_depth_rendering()
-    elif mode == "seg":
+    elif mode in ("seg", "segmentation"):
         r.enable_segmentation_rendering()
-    r.update_scene(d, camera="front")
-    out = r.render()  # warm-up
+    r.update_scene(d, camera=camera)
+    return r.render()
+
+
+def bench(r, d, frames, mode):
+    out = render(r, d, mode)  # warm-up
     t0 = time.perf_counter()
     for _ in range(frames):
-        r.update_scene(d, camera="front")
-        out = r.render()
+        out = render(r, d, mode)
     return (time.perf_counter() - t0) / frames * 1000, out
 
 
