@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The LeRobot venv: LeRobot 0.6.1 with its dataset, training and visualiser extras, for the test
 # that LeRobot reads what `ace record` writes (tools/lerobot/check_dataset.py), the training
-# recipe (tools/lerobot/train_mask_policy.sh) and the Diffusion Policy parity fixtures.
+# recipe (tools/lerobot/train_mask_policy.sh), the Diffusion Policy parity fixtures and their ONNX
+# export (tools/lerobot/export_diffusion_onnx.py: onnx to export, onnxruntime to check and time it).
 #
 # Made once in a per-user cache outside the clone (about 5 GB, most of it torch and its CUDA
 # libraries: PyPI's Linux torch wheels carry them) and stamped with the pinned requirements, so
@@ -12,7 +13,7 @@
 # Prints the venv's python (absolute) on stdout as the last line.
 set -euo pipefail
 
-SPEC='lerobot[dataset,training,viz]==0.6.1 diffusers>=0.38,<0.40'
+SPEC='lerobot[dataset,training,viz]==0.6.1 diffusers>=0.38,<0.40 onnx==1.23.2 onnxruntime==1.31.1'
 PY_VERSION="3.12"
 REPO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CACHE="${ACE_CACHE:-$HOME/.cache/ace}"

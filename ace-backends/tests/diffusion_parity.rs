@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use ace_backends::diffusion::{
-    DiffusionPolicy, LoadOptions, Noise, Observation, SchedulerKind, fixtures,
+    DiffusionPolicy, Engine, LoadOptions, Noise, Observation, SchedulerKind, fixtures,
 };
 use candle_core::{Device, IndexOp, Tensor};
 
@@ -116,7 +116,13 @@ fn encoder_batch(policy: &DiffusionPolicy) -> Tensor {
 
 fn check_variant(variant: &str) {
     let dir = checkpoint(variant);
-    let rec = recorded(dir.path());
+    check(variant, dir.path(), &Engine::Candle);
+}
+
+/// Every recorded intermediate and action of `dir`'s checkpoint run on `engine` (the
+/// backbone's and the keypoints' only where candle exposes them).
+fn check(variant: &str, dir: &Path, engine: &Engine) {
+    let rec = recorded(dir);
     for (tag, kind, steps) in [
         ("ddim10", SchedulerKind::Ddim, 10),
         ("ddpm100", SchedulerKind::Ddpm, 100),
@@ -124,9 +130,10 @@ fn check_variant(variant: &str) {
         let opts = LoadOptions {
             scheduler: Some(kind),
             inference_steps: Some(steps),
+            engine: engine.clone(),
             ..LoadOptions::default()
         };
-        let mut policy = DiffusionPolicy::load(dir.path(), &opts).unwrap();
+        let mut policy = DiffusionPolicy::load(dir, &opts).unwrap();
 
         // intermediates of the first inference
         policy.reset();
@@ -134,17 +141,21 @@ fn check_variant(variant: &str) {
             .push_observation(&observation(&rec, &policy, 0))
             .unwrap();
         let images = encoder_batch(&policy);
-        let enc = policy.encoder(0);
-        let d_backbone = max_abs_diff(
-            &enc.backbone_features(&images).unwrap(),
-            &rec[&format!("{tag}_enc_backbone_out")],
-        );
-        let d_kp = max_abs_diff(
-            &enc.keypoints(&images).unwrap(),
-            &rec[&format!("{tag}_enc_spatial_softmax_out")],
-        );
+        // the encoder's stages, where the engine exposes them (candle)
+        let stages = policy.candle_encoder(0).map(|enc| {
+            (
+                max_abs_diff(
+                    &enc.backbone_features(&images).unwrap(),
+                    &rec[&format!("{tag}_enc_backbone_out")],
+                ),
+                max_abs_diff(
+                    &enc.keypoints(&images).unwrap(),
+                    &rec[&format!("{tag}_enc_spatial_softmax_out")],
+                ),
+            )
+        });
         let d_enc = max_abs_diff(
-            &enc.forward(&images).unwrap(),
+            &policy.encode(0, &images).unwrap(),
             &rec[&format!("{tag}_enc_out")],
         );
         let cond = policy.global_condition().unwrap();
@@ -152,7 +163,7 @@ fn check_variant(variant: &str) {
         let first_t = if kind == SchedulerKind::Ddim { 90 } else { 99 };
         let unet_in = &rec[&format!("{tag}_unet_first_in")];
         let d_unet = max_abs_diff(
-            &policy.unet().forward(unet_in, first_t, &cond).unwrap(),
+            &policy.denoise(unet_in, first_t, &cond).unwrap(),
             &rec[&format!("{tag}_unet_first_out")],
         );
 
@@ -164,9 +175,12 @@ fn check_variant(variant: &str) {
         let raw = run(&mut policy, &rec, ddpm, true);
         let d_raw = max_abs_diff(&raw, &rec[&format!("{tag}_actions")]);
         eprintln!(
-            "{variant} {tag}: backbone {d_backbone:.2e} keypoints {d_kp:.2e} encoder {d_enc:.2e} \
-             cond {d_cond:.2e} unet {d_unet:.2e} actions {d_norm:.2e} (normalised) {d_raw:.2e} (degrees)"
+            "{variant} {tag} ({}): backbone, keypoints {} encoder {d_enc:.2e} \
+             cond {d_cond:.2e} unet {d_unet:.2e} actions {d_norm:.2e} (normalised) {d_raw:.2e} (degrees)",
+            engine.name(),
+            stages.map_or("n/a".into(), |(b, k)| format!("{b:.2e}, {k:.2e}"))
         );
+        let (d_backbone, d_kp) = stages.unwrap_or_default();
         assert!(d_backbone < TOL && d_kp < TOL && d_enc < TOL && d_cond < TOL && d_unet < TOL);
         assert!(
             d_norm <= TOL,
@@ -197,4 +211,72 @@ fn resize_then_crop_ratio_matches_lerobot() {
 #[test]
 fn shared_encoder_linear_betas_unclipped_matches_lerobot() {
     check_variant("shared");
+}
+
+/// The four checkpoints exported by `tools/lerobot/export_diffusion_onnx.py` (in LeRobot's
+/// venv, from the regenerated weights) and run by ONNX Runtime: the same encoder features,
+/// conditioning, UNet output and actions as LeRobot's torch; and the refusals a lab would hit.
+#[cfg(feature = "onnx")]
+#[test]
+fn onnx_exports_of_every_variant_match_lerobot() {
+    use ace_backends::diffusion::OnnxEngine;
+    let Some(python) = ace_testkit::lerobot_python() else {
+        eprintln!(
+            "skipped: no LeRobot venv at .lerobot-venv; `cargo xtask setup` (tools/setup-lerobot.sh) makes it"
+        );
+        return;
+    };
+    let variants = ["gn1", "bn2", "shared", "resize"];
+    let dirs: Vec<tempfile::TempDir> = variants.iter().map(|v| checkpoint(v)).collect();
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/lerobot/export_diffusion_onnx.py");
+    let out = std::process::Command::new(python)
+        .arg(script)
+        .args(dirs.iter().map(|d| d.path()))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "the exporter failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let engine = Engine::Onnx(OnnxEngine {
+        threads: 1,
+        ..OnnxEngine::default()
+    });
+    for (variant, dir) in variants.iter().zip(&dirs) {
+        check(variant, dir.path(), &engine);
+    }
+
+    // No export where the engine looks: the error says how to make one.
+    let gn1 = dirs[0].path();
+    let elsewhere = Engine::Onnx(OnnxEngine {
+        dir: Some(gn1.join("no-such-export")),
+        ..OnnxEngine::default()
+    });
+    let opts = |engine: &Engine| LoadOptions {
+        engine: engine.clone(),
+        ..LoadOptions::default()
+    };
+    let e = DiffusionPolicy::load(gn1, &opts(&elsewhere))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no-such-export/export.json") && e.contains("export_diffusion_onnx.py"),
+        "{e}"
+    );
+
+    // Retrained weights under an old export: refused, not run with the old graphs.
+    let weights = gn1.join("model.safetensors");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(&weights, bytes).unwrap();
+    let e = DiffusionPolicy::load(gn1, &opts(&engine))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("export.json") && e.contains("exported from a model.safetensors"),
+        "{e}"
+    );
 }

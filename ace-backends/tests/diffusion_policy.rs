@@ -250,6 +250,22 @@ fn config_keys_and_devices_are_checked() {
     assert!(e.contains("inference_steps = 500"), "{e}");
     let e = build_err(Path::new("/nonexistent/ckpt"), "");
     assert!(e.contains("is not a directory"), "{e}");
+    // the ONNX engine's keys belong to it, and without an export it says how to make one
+    let e = build_err(dir.path(), "threads = 2");
+    assert!(e.contains("are for engine = \"onnx\""), "{e}");
+    let e = build_err(dir.path(), "engine = \"tract\"");
+    assert!(e.contains("engine"), "{e}");
+    let e = build_err(dir.path(), "engine = \"onnx\"");
+    if cfg!(feature = "onnx") {
+        assert!(
+            e.contains("onnx/export.json") && e.contains("export_diffusion_onnx.py"),
+            "{e}"
+        );
+    } else {
+        assert!(e.contains("the `onnx` feature"), "{e}");
+    }
+    let e = build_err(dir.path(), "engine = \"onnx\"\ndevice = \"metal\"");
+    assert!(e.contains("device"), "{e}");
 }
 
 #[test]

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use ace_backends::diffusion::{
-    DiffusionPolicy, LoadOptions, Observation, SchedulerKind, parse_device,
+    DiffusionPolicy, Engine, LoadOptions, Observation, OnnxEngine, SchedulerKind, parse_device,
 };
 use anyhow::Context;
 use clap::{Subcommand, ValueEnum};
@@ -41,10 +41,29 @@ pub(crate) enum PolicyCommand {
         /// cpu, cuda, cuda:N or metal.
         #[arg(long, default_value = "cpu")]
         device: String,
+        /// What runs the networks: candle, or ONNX Runtime on the checkpoint's export
+        /// (tools/lerobot/export_diffusion_onnx.py).
+        #[arg(long, value_enum, default_value = "candle")]
+        engine: EngineArg,
+        /// `--engine onnx`: intra-op threads per session (0 = one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// `--engine onnx`: the export's directory (default: onnx/ in the checkpoint).
+        #[arg(long)]
+        onnx_dir: Option<PathBuf>,
         /// Write the timings as JSON to this file (`-` for stdout).
         #[arg(long)]
         json: Option<PathBuf>,
     },
+}
+
+/// An engine on the command line.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub(crate) enum EngineArg {
+    /// candle on model.safetensors.
+    Candle,
+    /// ONNX Runtime on the checkpoint's ONNX export.
+    Onnx,
 }
 
 /// A sampler on the command line.
@@ -59,6 +78,7 @@ pub(crate) enum Sampler {
 #[derive(Debug, Serialize)]
 struct Timing {
     checkpoint: String,
+    engine: String,
     scheduler: String,
     steps: usize,
     threads: usize,
@@ -108,9 +128,26 @@ pub(crate) fn policy(cmd: PolicyCommand) -> anyhow::Result<ExitCode> {
             iters,
             warmup,
             device,
+            engine,
+            threads,
+            onnx_dir,
             json,
         } => {
             anyhow::ensure!(iters > 0, "--iters must be at least 1");
+            let engine = match engine {
+                EngineArg::Candle => {
+                    anyhow::ensure!(
+                        threads == 0 && onnx_dir.is_none(),
+                        "--threads and --onnx-dir are for --engine onnx (candle's threads: RAYON_NUM_THREADS)"
+                    );
+                    Engine::Candle
+                }
+                EngineArg::Onnx => Engine::Onnx(OnnxEngine {
+                    dir: onnx_dir,
+                    threads,
+                    runtime_library: None,
+                }),
+            };
             let opts = LoadOptions {
                 device: parse_device(&device)?,
                 scheduler: scheduler.map(|s| match s {
@@ -119,16 +156,18 @@ pub(crate) fn policy(cmd: PolicyCommand) -> anyhow::Result<ExitCode> {
                 }),
                 inference_steps: steps,
                 seed: 0,
+                engine,
             };
             let t0 = Instant::now();
             let mut p = DiffusionPolicy::load(&dir, &opts)?;
             let load_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t = bench(&mut p, iters, warmup, load_ms)?;
             eprintln!(
-                "{}: {} parameters, {} x{} on {} threads (p50 of {iters}): select_action on a fresh \
+                "{} ({}): {} parameters, {} x{} on {} threads (p50 of {iters}): select_action on a fresh \
                  episode {:.1} ms, inference on fresh observations {:.1} ms, ACE act {:.1} ms, \
                  encoder {:.1} ms, one UNet call {:.2} ms, load {:.0} ms",
                 t.checkpoint,
+                t.engine,
                 t.parameters,
                 t.scheduler,
                 t.steps,
@@ -216,12 +255,11 @@ fn bench(
         // every queued image through its camera's encoder (no feature cache)
         let t = Instant::now();
         for cam in 0..p.image_features().len() {
-            p.encoder(cam).forward(&p.queued_images(cam)?)?;
+            p.encode(cam, &p.queued_images(cam)?)?;
         }
         let e = ms(t);
         let t = Instant::now();
-        p.unet()
-            .forward(&noise.to_device(cond.device())?, 50, &cond)?;
+        p.denoise(&noise.to_device(cond.device())?, 50, &cond)?;
         if i >= warmup {
             enc.push(e);
             unet.push(ms(t));
@@ -229,9 +267,14 @@ fn bench(
     }
     Ok(Timing {
         checkpoint: p.dir().display().to_string(),
+        engine: p.engine().name().into(),
         scheduler: format!("{:?}", cfg.noise_scheduler_type).to_uppercase(),
         steps: cfg.inference_steps(),
-        threads: candle_core::utils::get_num_threads(),
+        threads: match p.engine() {
+            Engine::Onnx(o) if o.threads > 0 => o.threads,
+            Engine::Onnx(_) => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            Engine::Candle => candle_core::utils::get_num_threads(),
+        },
         parameters: p.parameters(),
         load_ms,
         select_action_ms: stats(full),

@@ -13,10 +13,14 @@ pub mod conv1d;
 pub mod conv2d;
 pub mod encoder;
 pub mod fixtures;
+mod networks;
 pub mod normalize;
+#[cfg(feature = "onnx")]
+mod onnx_networks;
 pub mod policy;
 pub mod resize;
 pub mod resnet;
+pub mod safetensors_header;
 pub mod scheduler;
 pub mod unet;
 mod va;
@@ -24,8 +28,11 @@ mod va;
 use ace_core::Registry;
 
 pub use config::{DiffusionConfig, SchedulerKind};
+pub use networks::{Engine, OnnxEngine};
+#[cfg(feature = "onnx")]
+pub use onnx_networks::EXPORT_FORMAT;
 pub use policy::{DiffusionPolicy, LoadOptions, Noise, Observation};
-pub use va::{DiffusionVaConfig, DiffusionVaPolicy, parse_device};
+pub use va::{DiffusionVaConfig, DiffusionVaPolicy, EngineName, parse_device};
 
 /// Registers `[policy] kind = "diffusion"`.
 pub fn register(registry: &mut Registry) {

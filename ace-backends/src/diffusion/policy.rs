@@ -10,6 +10,7 @@ use candle_nn::VarBuilder;
 
 use super::config::{ACTION, DiffusionConfig, Feature, FeatureType, STATE, SchedulerKind};
 use super::encoder::RgbEncoder;
+use super::networks::{Engine, Networks};
 use super::normalize::Normalizer;
 use super::scheduler::Scheduler;
 use super::unet::{Unet1d, UnetShape};
@@ -27,6 +28,8 @@ pub struct LoadOptions {
     pub inference_steps: Option<usize>,
     /// Seed of the sampler's Gaussian noise.
     pub seed: u64,
+    /// What runs the encoders and the UNet.
+    pub engine: Engine,
 }
 
 impl Default for LoadOptions {
@@ -36,6 +39,7 @@ impl Default for LoadOptions {
             scheduler: None,
             inference_steps: None,
             seed: 0,
+            engine: Engine::Candle,
         }
     }
 }
@@ -79,8 +83,8 @@ pub struct DiffusionPolicy {
     cfg: DiffusionConfig,
     device: Device,
     images: Vec<(String, Feature)>,
-    encoders: Vec<RgbEncoder>,
-    unet: Unet1d,
+    nets: Networks,
+    engine: Engine,
     scheduler: Scheduler,
     pre: Normalizer,
     post: Normalizer,
@@ -117,6 +121,113 @@ fn weight_error(file: &Path, e: candle_core::Error) -> Error {
         other => other.to_string(),
     };
     Error::config(format!("{}: {msg}", file.display()))
+}
+
+/// Loads the encoders and the UNet from `model.safetensors` into candle; also returns the
+/// parameter count under `diffusion.`.
+fn candle_networks(
+    cfg: &DiffusionConfig,
+    images: &[(String, Feature)],
+    weights: &Path,
+    device: &Device,
+) -> Result<(Networks, usize)> {
+    let tensors = candle_core::safetensors::load(weights, device)
+        .map_err(|e| Error::config(format!("{}: {e}", weights.display())))?;
+    warn_old_buffers(weights, tensors.keys());
+    let parameters = tensors
+        .iter()
+        .filter(|(k, _)| k.starts_with("diffusion."))
+        .map(|(_, t)| t.elem_count())
+        .sum();
+    let vb = VarBuilder::from_tensors(tensors, DType::F32, device);
+    let (_, f0) = &images[0];
+    let input_hw = (f0.shape[1], f0.shape[2]);
+    let crop = cfg.crop_shape.map(|[h, w]| (h, w));
+    let resize = cfg.resize_shape.map(|[h, w]| (h, w));
+    let enc = |vb: VarBuilder| {
+        RgbEncoder::load(
+            cfg.use_group_norm,
+            cfg.spatial_softmax_num_keypoints,
+            input_hw,
+            resize,
+            crop,
+            vb,
+        )
+        .map_err(|e| weight_error(weights, e))
+    };
+    let encoders = if cfg.use_separate_rgb_encoder_per_camera {
+        (0..images.len())
+            .map(|i| enc(vb.pp(format!("diffusion.rgb_encoder.{i}"))))
+            .collect::<Result<Vec<_>>>()?
+    } else {
+        vec![enc(vb.pp("diffusion.rgb_encoder"))?]
+    };
+    let state_dim = cfg.state_dim().unwrap_or(0);
+    let per_step = state_dim + images.len() * 2 * cfg.spatial_softmax_num_keypoints;
+    let shape = UnetShape {
+        action_dim: cfg.action_dim(),
+        down_dims: cfg.down_dims.clone(),
+        kernel_size: cfg.kernel_size,
+        n_groups: cfg.n_groups,
+        step_embed_dim: cfg.diffusion_step_embed_dim,
+        global_cond_dim: per_step * cfg.n_obs_steps,
+        film_scale: cfg.use_film_scale_modulation,
+    };
+    let unet =
+        Unet1d::load(&shape, vb.pp("diffusion.unet")).map_err(|e| weight_error(weights, e))?;
+    Ok((Networks::Candle { encoders, unet }, parameters))
+}
+
+fn warn_old_buffers<'a>(weights: &Path, mut keys: impl Iterator<Item = &'a String>) {
+    if keys.any(|k| k.starts_with("normalize_inputs.")) {
+        tracing::warn!(
+            file = %weights.display(),
+            "the checkpoint still carries normalize_inputs.* buffers (LeRobot < 0.6); they are \
+             ignored: the processor files' statistics are used"
+        );
+    }
+}
+
+/// Opens the checkpoint's ONNX export; the parameter count comes from the safetensors header
+/// (the weights themselves are the graphs' and are not loaded twice).
+#[cfg(feature = "onnx")]
+fn onnx_networks(
+    dir: &Path,
+    cfg: &DiffusionConfig,
+    images: &[(String, Feature)],
+    weights: &Path,
+    device: &Device,
+    engine: &super::networks::OnnxEngine,
+) -> Result<(Networks, usize)> {
+    if !device.is_cpu() {
+        return Err(Error::config(
+            "engine = \"onnx\" runs on the CPU; key `device` must be \"cpu\" (candle runs on \
+             CUDA and Metal)",
+        ));
+    }
+    let header = super::safetensors_header::read(weights)?;
+    warn_old_buffers(weights, header.iter().map(|(k, _)| k));
+    let parameters = header
+        .iter()
+        .filter(|(k, _)| k.starts_with("diffusion."))
+        .map(|(_, n)| n)
+        .sum();
+    let nets = super::onnx_networks::OnnxNetworks::load(dir, cfg, images, engine)?;
+    Ok((Networks::Onnx(nets), parameters))
+}
+
+#[cfg(not(feature = "onnx"))]
+fn onnx_networks(
+    _dir: &Path,
+    _cfg: &DiffusionConfig,
+    _images: &[(String, Feature)],
+    _weights: &Path,
+    _device: &Device,
+    _engine: &super::networks::OnnxEngine,
+) -> Result<(Networks, usize)> {
+    Err(Error::config(
+        "engine = \"onnx\" needs ace-backends built with the `onnx` feature",
+    ))
 }
 
 impl DiffusionPolicy {
@@ -169,69 +280,23 @@ impl DiffusionPolicy {
                 weights.display()
             )));
         }
-        let tensors = candle_core::safetensors::load(&weights, &device)
-            .map_err(|e| Error::config(format!("{}: {e}", weights.display())))?;
-        if tensors.keys().any(|k| k.starts_with("normalize_inputs.")) {
-            tracing::warn!(
-                file = %weights.display(),
-                "the checkpoint still carries normalize_inputs.* buffers (LeRobot < 0.6); they are \
-                 ignored: the processor files' statistics are used"
-            );
-        }
-        let parameters = tensors
-            .iter()
-            .filter(|(k, _)| k.starts_with("diffusion."))
-            .map(|(_, t)| t.elem_count())
-            .sum();
-        let vb = VarBuilder::from_tensors(tensors, DType::F32, &device);
         let images: Vec<(String, Feature)> = cfg
             .image_features()
             .into_iter()
             .map(|(n, f)| (n.to_string(), f.clone()))
             .collect();
-        let (_, f0) = &images[0];
-        let input_hw = (f0.shape[1], f0.shape[2]);
-        let crop = cfg.crop_shape.map(|[h, w]| (h, w));
-        let resize = cfg.resize_shape.map(|[h, w]| (h, w));
-        let enc = |vb: VarBuilder| {
-            RgbEncoder::load(
-                cfg.use_group_norm,
-                cfg.spatial_softmax_num_keypoints,
-                input_hw,
-                resize,
-                crop,
-                vb,
-            )
-            .map_err(|e| weight_error(&weights, e))
+        let (nets, parameters) = match &opts.engine {
+            Engine::Candle => candle_networks(&cfg, &images, &weights, &device)?,
+            Engine::Onnx(engine) => onnx_networks(dir, &cfg, &images, &weights, &device, engine)?,
         };
-        let encoders = if cfg.use_separate_rgb_encoder_per_camera {
-            (0..images.len())
-                .map(|i| enc(vb.pp(format!("diffusion.rgb_encoder.{i}"))))
-                .collect::<Result<Vec<_>>>()?
-        } else {
-            vec![enc(vb.pp("diffusion.rgb_encoder"))?]
-        };
-        let state_dim = cfg.state_dim().unwrap_or(0);
-        let per_step = state_dim + images.len() * 2 * cfg.spatial_softmax_num_keypoints;
-        let shape = UnetShape {
-            action_dim: cfg.action_dim(),
-            down_dims: cfg.down_dims.clone(),
-            kernel_size: cfg.kernel_size,
-            n_groups: cfg.n_groups,
-            step_embed_dim: cfg.diffusion_step_embed_dim,
-            global_cond_dim: per_step * cfg.n_obs_steps,
-            film_scale: cfg.use_film_scale_modulation,
-        };
-        let unet =
-            Unet1d::load(&shape, vb.pp("diffusion.unet")).map_err(|e| weight_error(&weights, e))?;
         let scheduler = Scheduler::new(&cfg, cfg.noise_scheduler_type, cfg.inference_steps());
         Ok(DiffusionPolicy {
             dir: dir.to_path_buf(),
             cfg,
             device,
             images,
-            encoders,
-            unet,
+            nets,
+            engine: opts.engine.clone(),
             scheduler,
             pre,
             post,
@@ -264,14 +329,37 @@ impl DiffusionPolicy {
         &self.images
     }
 
-    /// The encoder for camera `i` (shared encoders serve every camera).
-    pub fn encoder(&self, i: usize) -> &RgbEncoder {
-        &self.encoders[i.min(self.encoders.len() - 1)]
+    /// What runs the networks.
+    pub fn engine(&self) -> &Engine {
+        &self.engine
     }
 
-    /// The denoising UNet.
-    pub fn unet(&self) -> &Unet1d {
-        &self.unet
+    /// The candle encoder for camera `i` (shared encoders serve every camera); `None` when
+    /// another engine runs the networks. For parity checks of the encoder's stages.
+    pub fn candle_encoder(&self, i: usize) -> Option<&RgbEncoder> {
+        match &self.nets {
+            Networks::Candle { encoders, .. } => Some(&encoders[i.min(encoders.len() - 1)]),
+            #[cfg(feature = "onnx")]
+            Networks::Onnx(_) => None,
+        }
+    }
+
+    /// Camera `cam`'s encoder on normalised images (N, 3, H, W) → features (N, 2K), on the
+    /// configured engine.
+    ///
+    /// # Errors
+    /// [`ace_core::ErrorKind::Backend`] when the engine fails (e.g. a wrong shape).
+    pub fn encode(&self, cam: usize, images: &Tensor) -> Result<Tensor> {
+        self.nets.encode(cam, images)
+    }
+
+    /// One UNet prediction on the configured engine: `sample` (1, horizon, A) at timestep `t`
+    /// given the global conditioning (1, D) → (1, horizon, A).
+    ///
+    /// # Errors
+    /// [`ace_core::ErrorKind::Backend`] when the engine fails (e.g. a wrong shape).
+    pub fn denoise(&self, sample: &Tensor, t: usize, cond: &Tensor) -> Result<Tensor> {
+        self.nets.denoise(sample, t, cond)
     }
 
     /// Empties both queues (LeRobot's `reset`, on a new episode or primitive) and restarts
@@ -441,7 +529,7 @@ impl DiffusionPolicy {
             for cam in 0..self.images.len() {
                 let batch: Vec<&Tensor> = todo.iter().map(|s| &s.images[cam]).collect();
                 let x = Tensor::cat(&batch, 0).map_err(&err)?;
-                per_camera.push(self.encoder(cam).forward(&x).map_err(&err)?);
+                per_camera.push(self.nets.encode(cam, &x)?);
             }
             for (i, step) in todo.iter().enumerate() {
                 let feats = per_camera
@@ -525,7 +613,7 @@ impl DiffusionPolicy {
         let err = tensor_err("denoising");
         let timesteps = self.scheduler.timesteps().to_vec();
         for (i, &t) in timesteps.iter().enumerate() {
-            let out = self.unet.forward(&sample, t, &cond).map_err(&err)?;
+            let out = self.nets.denoise(&sample, t, &cond)?;
             let n = if self.scheduler.needs_noise(t) {
                 Some(step_noise.i(i).map_err(&err)?)
             } else {

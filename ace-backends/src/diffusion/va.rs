@@ -19,6 +19,7 @@ use candle_core::Device;
 use serde::Deserialize;
 
 use super::config::SchedulerKind;
+use super::networks::{Engine, OnnxEngine};
 use super::policy::{DiffusionPolicy, LoadOptions, Observation};
 use crate::policy_io::{self, ActionBudget, Units};
 
@@ -54,6 +55,32 @@ pub struct DiffusionVaConfig {
     /// Time between actions, in milliseconds (the rate the policy was trained at).
     #[serde(default = "default_dt_ms")]
     pub dt_ms: u64,
+    /// What runs the networks: `"candle"` (default; `model.safetensors`) or `"onnx"` (ONNX
+    /// Runtime on the checkpoint's export by `tools/lerobot/export_diffusion_onnx.py`; needs
+    /// the `onnx` feature).
+    #[serde(default)]
+    pub engine: EngineName,
+    /// `engine = "onnx"`: the export's directory (default: `onnx/` in the checkpoint),
+    /// relative to the config file.
+    #[serde(default)]
+    pub onnx_dir: Option<PathBuf>,
+    /// `engine = "onnx"`: intra-op threads per session (0 = one per core).
+    #[serde(default)]
+    pub threads: usize,
+    /// `engine = "onnx"`: the ONNX Runtime library (default: as for every ONNX backend).
+    #[serde(default)]
+    pub runtime_library: Option<PathBuf>,
+}
+
+/// The `engine` key.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EngineName {
+    /// candle.
+    #[default]
+    Candle,
+    /// ONNX Runtime.
+    Onnx,
 }
 
 fn default_mask_feature() -> String {
@@ -116,6 +143,16 @@ impl DiffusionVaPolicy {
     /// As [`DiffusionPolicy::load`], or a config naming an unknown device.
     pub fn new(mut cfg: DiffusionVaConfig, ctx: &BuildContext) -> Result<Self> {
         cfg.checkpoint = ctx.resolve(&cfg.checkpoint);
+        cfg.onnx_dir = cfg.onnx_dir.map(|p| ctx.resolve(p));
+        cfg.runtime_library = cfg.runtime_library.map(|p| ctx.resolve(p));
+        if cfg.engine == EngineName::Candle
+            && (cfg.onnx_dir.is_some() || cfg.threads != 0 || cfg.runtime_library.is_some())
+        {
+            return Err(Error::config(
+                "keys `onnx_dir`, `threads` and `runtime_library` are for engine = \"onnx\"; \
+                 this [policy] has engine = \"candle\"",
+            ));
+        }
         if cfg.dt_ms == 0 || cfg.max_actions == 0 {
             return Err(Error::config(
                 "keys `dt_ms` and `max_actions` must be positive",
@@ -126,6 +163,14 @@ impl DiffusionVaPolicy {
             scheduler: cfg.scheduler,
             inference_steps: cfg.inference_steps,
             seed: cfg.seed.unwrap_or(ctx.seed()),
+            engine: match cfg.engine {
+                EngineName::Candle => Engine::Candle,
+                EngineName::Onnx => Engine::Onnx(OnnxEngine {
+                    dir: cfg.onnx_dir.clone(),
+                    threads: cfg.threads,
+                    runtime_library: cfg.runtime_library.clone(),
+                }),
+            },
         };
         let policy = DiffusionPolicy::load(&cfg.checkpoint, &opts)?;
         // Colour only when an image feature besides the mask is a camera.
@@ -176,8 +221,12 @@ impl VaPolicy for DiffusionVaPolicy {
         BackendInfo::new(
             "diffusion",
             format!(
-                "LeRobot Diffusion Policy {} (candle)",
-                self.cfg.checkpoint.display()
+                "LeRobot Diffusion Policy {} ({})",
+                self.cfg.checkpoint.display(),
+                match self.cfg.engine {
+                    EngineName::Candle => "candle",
+                    EngineName::Onnx => "ONNX Runtime",
+                }
             ),
             [],
         )
