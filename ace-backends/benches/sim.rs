@@ -1,20 +1,13 @@
 //! MuJoCo world speed: physics with the arm and 12 cubes, and rendering RGB, depth and
 //! segmentation at 320×240 and 640×480 (criterion; EGL on whatever device is there).
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use ace_core::{BuildContext, JointCommand, Registry, Slot, SlotConfig};
 use criterion::{Criterion, criterion_group, criterion_main};
 
-fn scene() -> String {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../assets/scenes/number_cubes.xml"
-    ))
-    .display()
-    .to_string()
-}
+#[path = "support/arm_keys.rs"]
+mod arm_keys;
 
 fn bench(c: &mut Criterion) {
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -24,11 +17,7 @@ fn bench(c: &mut Criterion) {
         .unwrap();
     let mut r = Registry::new();
     ace_backends::register_builtin(&mut r);
-    let arm_keys: toml::Table = toml::from_str(&format!(
-        "scene = {:?}\ncontrol_period_ms = 20.0\n[layout]\ncubes = [\"0\",\"1\",\"2\",\"3\",\"4\",\"5\",\"6\",\"7\",\"+\",\"-\",\"×\",\"=\"]\nmin_spacing = 0.035\n",
-        scene()
-    ))
-    .unwrap();
+    let arm_keys = arm_keys::arm_keys(12);
     let ctx = BuildContext::new(".", 1);
     let mut arm = r
         .build_arm(&SlotConfig::new(Slot::Arm, "mujoco", arm_keys), &ctx)

@@ -16,28 +16,9 @@ use ace_core::{BuildContext, Channels, JointCommand, Registry, Slot, SlotConfig}
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
-/// The symbols of the first `n` cubes (the catalogue holds 12).
-fn cubes(n: usize) -> Vec<String> {
-    ["0", "1", "2", "3", "4", "5", "6", "7", "+", "-", "×", "="]
-        .iter()
-        .take(n)
-        .map(|s| s.to_string())
-        .collect()
-}
-
-fn arm_keys(n: usize) -> Res<toml::Table> {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes/number_cubes.xml");
-    let mut t: toml::Table = toml::from_str(&format!(
-        "scene = {:?}\ncontrol_period_ms = 20.0\n[layout]\nmin_spacing = 0.035\n",
-        scene.display().to_string()
-    ))?;
-    let layout = t["layout"].as_table_mut().ok_or("layout")?;
-    layout.insert(
-        "cubes".into(),
-        toml::Value::Array(cubes(n).into_iter().map(toml::Value::String).collect()),
-    );
-    Ok(t)
-}
+#[path = "../benches/support/arm_keys.rs"]
+mod arm_keys;
+use arm_keys::arm_keys;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -45,7 +26,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn export(dir: &Path, n: usize, seed: u64) -> Res<()> {
-    let keys = arm_keys(n)?;
+    let keys = arm_keys(n);
     let config: MujocoArmConfig = keys.clone().try_into()?;
     let path = PathBuf::from(keys["scene"].as_str().ok_or("scene")?);
     let (assembled, _) = scene::episode(&config, &path, seed)?;
@@ -75,8 +56,8 @@ fn run(n: usize, seed: u64, (w, h): (u32, u32), frames: usize, sends: usize) -> 
     let mut r = Registry::new();
     ace_backends::register_builtin(&mut r);
     let ctx = BuildContext::new(".", seed);
-    let config: MujocoArmConfig = arm_keys(n)?.try_into()?;
-    let mut arm = r.build_arm(&SlotConfig::new(Slot::Arm, "mujoco", arm_keys(n)?), &ctx)?;
+    let config: MujocoArmConfig = arm_keys(n).try_into()?;
+    let mut arm = r.build_arm(&SlotConfig::new(Slot::Arm, "mujoco", arm_keys(n)), &ctx)?;
     rt.block_on(arm.connect())?;
     let hold = JointCommand {
         positions: config.rest_pose.to_vec(),
