@@ -472,6 +472,19 @@ impl fmt::Debug for GoalMask {
 }
 
 impl GoalMask {
+    /// A mask of already valid values, with the metadata every constructor starts from
+    /// (a grounder's, full confidence, frame 0; [`GoalMask::with_meta`] changes it).
+    fn grounded(width: u32, height: u32, data: Vec<u8>) -> Self {
+        GoalMask {
+            width,
+            height,
+            data,
+            provenance: Provenance::Grounder,
+            confidence: 1.0,
+            frame_id: 0,
+        }
+    }
+
     /// Validates a row-major 8-bit image: the size must match and every pixel be 0, 127 or 255.
     ///
     /// The error names the first offending pixel and its value, or both sizes.
@@ -488,14 +501,7 @@ impl GoalMask {
                 data[i]
             )));
         }
-        Ok(GoalMask {
-            width,
-            height,
-            data,
-            provenance: Provenance::Grounder,
-            confidence: 1.0,
-            frame_id: 0,
-        })
+        Ok(GoalMask::grounded(width, height, data))
     }
 
     /// Composes a goal mask from a pick region and a place region of the same size.
@@ -510,14 +516,7 @@ impl GoalMask {
             // Branch-free select on 0/1 bytes: pick wins, then place, else 0.
             .map(|(&p, &q)| (p * PICK_VALUE) | ((q * PLACE_VALUE) & !(p * PLACE_VALUE)))
             .collect();
-        Ok(GoalMask {
-            width: pick.width,
-            height: pick.height,
-            data,
-            provenance: Provenance::Grounder,
-            confidence: 1.0,
-            frame_id: 0,
-        })
+        Ok(GoalMask::grounded(pick.width, pick.height, data))
     }
 
     /// The paper's composition: the place footprint is the pick region moved to `place_at`.
@@ -556,14 +555,7 @@ impl GoalMask {
                 *d = (s * PICK_VALUE) | (*d & (s.wrapping_sub(1)));
             }
         }
-        Ok(GoalMask {
-            width: pick.width,
-            height: pick.height,
-            data,
-            provenance: Provenance::Grounder,
-            confidence: 1.0,
-            frame_id: 0,
-        })
+        Ok(GoalMask::grounded(pick.width, pick.height, data))
     }
 
     /// Sets provenance, confidence and frame id in one go.
@@ -726,14 +718,7 @@ impl GoalMask {
             "P" => Some(PLACE_VALUE),
             _ => None,
         })?;
-        Ok(GoalMask {
-            width,
-            height,
-            data,
-            provenance: Provenance::Grounder,
-            confidence: 1.0,
-            frame_id: 0,
-        })
+        Ok(GoalMask::grounded(width, height, data))
     }
 }
 
