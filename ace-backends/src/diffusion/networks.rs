@@ -7,10 +7,11 @@
 
 use std::path::PathBuf;
 
-use ace_core::{Error, Result};
+use ace_core::Result;
 use candle_core::Tensor;
 
 use super::encoder::RgbEncoder;
+use super::policy::tensor_err;
 use super::unet::Unet1d;
 
 /// Which engine runs the networks.
@@ -60,17 +61,13 @@ pub(crate) enum Networks {
     Onnx(super::onnx_networks::OnnxNetworks),
 }
 
-fn candle_err(what: &'static str) -> impl Fn(candle_core::Error) -> Error {
-    move |e| Error::backend(format!("diffusion policy: {what}: {e}"))
-}
-
 impl Networks {
     /// Camera `cam`'s normalised images (N, 3, H, W) → features (N, 2K).
     pub(crate) fn encode(&self, cam: usize, images: &Tensor) -> Result<Tensor> {
         match self {
             Networks::Candle { encoders, .. } => encoders[cam.min(encoders.len() - 1)]
                 .forward(images)
-                .map_err(candle_err("encoding observations")),
+                .map_err(tensor_err("encoding observations")),
             #[cfg(feature = "onnx")]
             Networks::Onnx(n) => n.encode(cam, images),
         }
@@ -82,7 +79,7 @@ impl Networks {
         match self {
             Networks::Candle { unet, .. } => unet
                 .forward(sample, t, cond)
-                .map_err(candle_err("denoising")),
+                .map_err(tensor_err("denoising")),
             #[cfg(feature = "onnx")]
             Networks::Onnx(n) => n.denoise(sample, t, cond),
         }

@@ -21,6 +21,7 @@ use serde::Deserialize;
 
 use super::config::{DiffusionConfig, Feature};
 use super::networks::OnnxEngine;
+use super::policy::tensor_err;
 use crate::onnx::model::{OnnxModel, TensorData, TensorSpec};
 
 /// The `format` of `export.json` this build reads.
@@ -219,7 +220,7 @@ impl OnnxNetworks {
         let model = &self.encoders[cam.min(self.encoders.len() - 1)];
         let images = match self.resize {
             Some((h, w)) => super::resize::resize_bilinear_antialias(images, h, w)
-                .map_err(|e| Error::backend(format!("diffusion policy (onnx): resize: {e}")))?,
+                .map_err(tensor_err("resizing for the ONNX encoder"))?,
             None => images.clone(),
         };
         let out = run(model, vec![("images", data(&images)?)], "features")?;
@@ -244,13 +245,12 @@ fn data(t: &Tensor) -> Result<TensorData> {
     let values = t
         .flatten_all()
         .and_then(|f| f.to_vec1::<f32>())
-        .map_err(|e| Error::backend(format!("diffusion policy (onnx): {e}")))?;
+        .map_err(tensor_err("an ONNX input"))?;
     Ok(TensorData::new(t.dims(), values))
 }
 
 fn to_tensor(t: TensorData) -> Result<Tensor> {
-    Tensor::from_vec(t.data, t.shape, &Device::Cpu)
-        .map_err(|e| Error::backend(format!("diffusion policy (onnx): {e}")))
+    Tensor::from_vec(t.data, t.shape, &Device::Cpu).map_err(tensor_err("an ONNX output"))
 }
 
 fn run(model: &Mutex<OnnxModel>, inputs: Vec<(&str, TensorData)>, out: &str) -> Result<TensorData> {

@@ -96,7 +96,8 @@ pub struct DiffusionPolicy {
     spare: Option<f32>,
 }
 
-fn tensor_err(what: &str) -> impl Fn(candle_core::Error) -> Error + '_ {
+/// A candle error as the policy's backend error, saying what it was doing.
+pub(super) fn tensor_err(what: &str) -> impl Fn(candle_core::Error) -> Error + '_ {
     move |e| Error::backend(format!("diffusion policy: {what}: {e}"))
 }
 
