@@ -143,14 +143,19 @@ pub fn chunk_from_rows<'a>(
 
 /// The goal mask as a `channels`×`height`×`width` image in `[0, 1]` (value / 255), resized with
 /// nearest neighbour so the three mask values stay exactly three values.
+///
+/// Nearest to each output pixel's centre, `floor((x + 0.5) · mw / width)`: the rule of the
+/// `image` crate's `FilterType::Nearest`, which `ace record` stores its masks with, so a
+/// policy trained on a downsized dataset sees the mask where its demonstrations had it
+/// (`floor(x · mw / width)` would shift it by up to one camera pixel).
 pub fn mask_image(mask: &GoalMask, channels: usize, height: usize, width: usize) -> Vec<f32> {
     let (mw, mh) = (mask.width() as usize, mask.height() as usize);
     let bytes = mask.as_bytes();
     let mut plane = Vec::with_capacity(height * width);
     for y in 0..height {
-        let sy = (y * mh / height).min(mh - 1);
+        let sy = ((2 * y + 1) * mh / (2 * height)).min(mh - 1);
         for x in 0..width {
-            let sx = (x * mw / width).min(mw - 1);
+            let sx = ((2 * x + 1) * mw / (2 * width)).min(mw - 1);
             plane.push(f32::from(bytes[sy * mw + sx]) / 255.0);
         }
     }
@@ -243,5 +248,23 @@ mod tests {
         assert_eq!(img.len(), 24);
         assert_eq!(&img[..4], &[127.0 / 255.0, 0.0, 0.0, 1.0]);
         assert_eq!(&img[..8], &img[8..16]);
+    }
+
+    #[test]
+    fn mask_image_samples_as_the_recorder_stores() {
+        // A 320×240 camera mask stored at 128×96 by `ace record` (image's Nearest) and the
+        // policy's input made from the live mask must be the same pixels.
+        let pick = BinaryMask::from_fn(320, 240, |x, y| (x * 7 + y * 3) % 11 < 3);
+        let place = BinaryMask::from_fn(320, 240, |x, y| {
+            (x + y * 5) % 13 == 0 && (x * 7 + y * 3) % 11 >= 3
+        });
+        let mask = GoalMask::from_regions(&pick, &place).unwrap();
+        let gray = image::GrayImage::from_raw(320, 240, mask.as_bytes().to_vec()).unwrap();
+        for (w, h) in [(128, 96), (96, 72), (320, 240), (333, 250)] {
+            let stored = image::imageops::resize(&gray, w, h, image::imageops::FilterType::Nearest);
+            let img = mask_image(&mask, 1, h as usize, w as usize);
+            let ours: Vec<u8> = img.iter().map(|v| (v * 255.0).round() as u8).collect();
+            assert!(ours == stored.as_raw().as_slice(), "{w}×{h}");
+        }
     }
 }
