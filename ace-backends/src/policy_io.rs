@@ -6,9 +6,11 @@
 //! Images are CHW `f32` in `[0, 1]` (what LeRobot's camera pipeline hands the normaliser); the
 //! goal mask becomes such an image: pick pixels 127/255 ≈ 0.5, place pixels 1.0, the rest 0.
 
+use std::borrow::Cow;
 use std::time::Duration;
 
 use ace_core::{ActionChunk, ArmInfo, Error, Frame, GoalMask, JointCommand, JointState, Result};
+use image::RgbImage;
 use serde::Deserialize;
 
 /// The units of `observation.state` and `action` in a checkpoint.
@@ -162,32 +164,34 @@ pub fn mask_image(mask: &GoalMask, channels: usize, height: usize, width: usize)
     repeat_plane(plane, channels)
 }
 
-/// The frame's RGB as a 3×`height`×`width` image in `[0, 1]`, resized bilinearly (pixel
-/// centres aligned, as torchvision's `Resize` without antialias) when the sizes differ.
+/// A camera image at a policy's input size: unchanged when the sizes agree, else resized with
+/// the `image` crate's triangle filter (bilinear, antialiased when shrinking). `ace record`
+/// stores its colour images with this very function, so an RGB policy trained on a downsized
+/// dataset sees at run time the pixels its demonstrations had.
+pub fn resize_rgb(rgb: &RgbImage, width: u32, height: u32) -> Cow<'_, RgbImage> {
+    if rgb.dimensions() == (width, height) {
+        Cow::Borrowed(rgb)
+    } else {
+        Cow::Owned(image::imageops::resize(
+            rgb,
+            width,
+            height,
+            image::imageops::FilterType::Triangle,
+        ))
+    }
+}
+
+/// The frame's RGB as a 3×`height`×`width` image in `[0, 1]`, sized by [`resize_rgb`].
 ///
 /// # Errors
 /// As [`Frame::colour`], for a frame without colour.
 pub fn rgb_image(frame: &Frame, height: usize, width: usize) -> Result<Vec<f32>> {
-    let rgb = frame.colour()?;
-    let (fw, fh) = (rgb.width() as usize, rgb.height() as usize);
-    let raw = rgb.as_raw();
-    let mut out = vec![0f32; 3 * height * width];
+    let rgb = resize_rgb(frame.colour()?, width as u32, height as u32);
     let plane = height * width;
-    let sample = |c: usize, x: usize, y: usize| f32::from(raw[(y * fw + x) * 3 + c]) / 255.0;
-    for y in 0..height {
-        let fy = ((y as f32 + 0.5) * fh as f32 / height as f32 - 0.5).clamp(0.0, (fh - 1) as f32);
-        let (y0, wy) = (fy.floor() as usize, fy - fy.floor());
-        let y1 = (y0 + 1).min(fh - 1);
-        for x in 0..width {
-            let fx =
-                ((x as f32 + 0.5) * fw as f32 / width as f32 - 0.5).clamp(0.0, (fw - 1) as f32);
-            let (x0, wx) = (fx.floor() as usize, fx - fx.floor());
-            let x1 = (x0 + 1).min(fw - 1);
-            for c in 0..3 {
-                let top = sample(c, x0, y0) * (1.0 - wx) + sample(c, x1, y0) * wx;
-                let bottom = sample(c, x0, y1) * (1.0 - wx) + sample(c, x1, y1) * wx;
-                out[c * plane + y * width + x] = top * (1.0 - wy) + bottom * wy;
-            }
+    let mut out = vec![0f32; 3 * plane];
+    for (i, px) in rgb.pixels().enumerate() {
+        for c in 0..3 {
+            out[c * plane + i] = f32::from(px[c]) / 255.0;
         }
     }
     Ok(out)
@@ -265,6 +269,25 @@ mod tests {
             let img = mask_image(&mask, 1, h as usize, w as usize);
             let ours: Vec<u8> = img.iter().map(|v| (v * 255.0).round() as u8).collect();
             assert!(ours == stored.as_raw().as_slice(), "{w}×{h}");
+        }
+    }
+
+    #[test]
+    fn rgb_image_is_chw_of_the_recorders_pixels() {
+        let rgb =
+            image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 6, y as u8 * 8, 7]));
+        let frame = Frame::from_rgb("cam", 0, rgb.clone());
+        let same = rgb_image(&frame, 30, 40).unwrap();
+        assert_eq!(same[41], 6.0 / 255.0, "channel 0 at (1, 1)");
+        assert_eq!(same[1200 + 41], 8.0 / 255.0, "channel 1 at (1, 1)");
+        assert_eq!(same[2400], 7.0 / 255.0, "channel 2 at (0, 0)");
+        let small = rgb_image(&frame, 12, 16).unwrap();
+        let stored = resize_rgb(&rgb, 16, 12);
+        assert_eq!(stored.dimensions(), (16, 12));
+        for (i, px) in stored.pixels().enumerate() {
+            for c in 0..3 {
+                assert_eq!(small[c * 192 + i], f32::from(px[c]) / 255.0);
+            }
         }
     }
 }

@@ -26,7 +26,7 @@ use ace_backends::lerobot_dataset::{
     DatasetSpec, DatasetWriter, FrameData, ImageFeature, SO101_NAMES,
 };
 use ace_backends::mujoco::scene::{CUBE_SIZE, LayoutConfig, free_spot};
-use ace_backends::policy_io::{Units, state_vector};
+use ace_backends::policy_io::{Units, resize_rgb, state_vector};
 use ace_backends::rng::SeededRng;
 use ace_backends::sim::sim_world;
 use ace_core::{
@@ -215,7 +215,7 @@ pub(crate) fn add_frame(
                 .context("the mask's buffer")?;
         let small = resize(&gray, want.0, want.1, FilterType::Nearest);
         (
-            std::borrow::Cow::Owned(resize(colour, want.0, want.1, FilterType::Triangle)),
+            resize_rgb(colour, want.0, want.1),
             std::borrow::Cow::Owned(GoalMask::from_gray(want.0, want.1, small.into_raw())?),
         )
     };
