@@ -120,6 +120,67 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
     let v: serde_json::Value = serde_json::from_str(report.lines().last().unwrap()).unwrap();
     assert_eq!(v["frames"].as_u64(), Some(info.total_frames), "{v}");
     assert_eq!(v["mask_values"], serde_json::json!([0, 127, 255]), "{v}");
+
+    // The training recipe on it, two steps: LeRobot's training step on frames decoded once,
+    // whose samples are first checked against LeRobotDataset's own, writes LeRobot's
+    // checkpoint layout, mask-only by default.
+    let run = dir.join("policy");
+    let train = std::process::Command::new("bash")
+        .arg(root().join("tools/lerobot/train_mask_policy.sh"))
+        .arg(&out)
+        .arg(&run)
+        .arg("2")
+        .envs([
+            ("BATCH", "4"),
+            ("SAVE_FREQ", "2"),
+            ("ACE_CHECK_FRAMES", "16"),
+        ])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&train.stdout);
+    assert!(
+        train.status.success(),
+        "{log}\n{}",
+        String::from_utf8_lossy(&train.stderr)
+    );
+    let checked: serde_json::Value = log
+        .lines()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .unwrap_or_else(|| panic!("no check report: {log}"));
+    assert_eq!(checked["checked_samples"], 16, "{checked}");
+    let model = run.join("checkpoints/last/pretrained_model");
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
+    let inputs: Vec<&String> = config["input_features"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .collect();
+    assert_eq!(
+        inputs,
+        ["observation.images.mask", "observation.state"],
+        "{config}"
+    );
+    assert_eq!(config["resize_shape"], serde_json::json!([72, 96]));
+    assert!(
+        std::fs::read_to_string(run.join("train_log.jsonl"))
+            .unwrap()
+            .contains("\"loss\"")
+    );
+    // ACE runs what it wrote.
+    #[cfg(feature = "candle")]
+    {
+        let bench = ace()
+            .args(["policy", "bench", "--iters", "1", "--steps", "2"])
+            .arg(&model)
+            .output()
+            .unwrap();
+        assert!(
+            bench.status.success(),
+            "{}",
+            String::from_utf8_lossy(&bench.stderr)
+        );
+    }
 }
 
 #[test]

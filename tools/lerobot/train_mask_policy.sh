@@ -5,42 +5,89 @@
 # `[policy] kind = "diffusion"` (configs/sim-formula-dp.toml).
 #
 # Usage: tools/lerobot/train_mask_policy.sh DATASET_DIR OUT_DIR [STEPS]
-# Env:   BATCH (16), DEVICE (cpu), DOWN_DIMS ([64,128,256]), SAVE_FREQ (STEPS/4), SEED (1000),
-#        WARMUP (100: LeRobot's 500 warm-up steps would be half of a short CPU run)
+# Env:   IMAGES (mask: the paper's mask-only policy; "mask,front" for mask + RGB),
+#        N_OBS (1), RESIZE ([72,96]: height, width inside the policy; "none" keeps the stored
+#        size), BATCH (64), LR (2e-4), DOWN_DIMS ([64,128,256]), SAVE_FREQ (STEPS/4),
+#        SEED (1000), WARMUP (100: LeRobot's 500 warm-up steps would be half of a short CPU
+#        run), DEVICE (cpu), WORKERS (0), TRAINER (memory: tools/lerobot/train_in_memory.py,
+#        LeRobot's training step on frames decoded once; lerobot-train: LeRobot's own loop,
+#        ~9× slower per step here because it decodes 38 PNGs per sample)
 #
 # No ImageNet weights (they cannot be fetched here): the ResNet-18 encoders start from scratch
-# with GroupNorm, as LeRobot recommends without pretrained weights. Horizon 16, 2 observation
-# steps, 8 actions per chunk executed: the paper's receding-horizon shape at 30 Hz.
+# with GroupNorm, as LeRobot's own PushT recipe does. Horizon 16, 8 actions per chunk executed:
+# the paper's receding-horizon shape at 30 Hz. Why one observation step and 72×96 by default:
+# on 2 cores the ResNet is most of a step's time and scales with images × pixels; 72×96 is the
+# smallest size whose ResNet-18 feature map is still 3×3 for the spatial softmax (48×64 gives
+# 2×2). Measured costs are in docs/benchmarks.md.
 set -euo pipefail
 REPO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 DATASET="${1:?usage: train_mask_policy.sh DATASET_DIR OUT_DIR [STEPS]}"
 OUT="${2:?usage: train_mask_policy.sh DATASET_DIR OUT_DIR [STEPS]}"
 STEPS="${3:-1000}"
-BATCH="${BATCH:-16}"
+IMAGES="${IMAGES:-mask}"
+N_OBS="${N_OBS:-1}"
+RESIZE="${RESIZE:-[72,96]}"
+BATCH="${BATCH:-64}"
+LR="${LR:-2e-4}"
 DEVICE="${DEVICE:-cpu}"
 DOWN_DIMS="${DOWN_DIMS:-[64,128,256]}"
 SAVE_FREQ="${SAVE_FREQ:-$(( STEPS / 4 > 0 ? STEPS / 4 : 1 ))}"
 SEED="${SEED:-1000}"
 WARMUP="${WARMUP:-100}"
+WORKERS="${WORKERS:-0}"
+TRAINER="${TRAINER:-memory}"
+HORIZON=16
+N_ACTION=8
 VENV="$REPO_ROOT/.lerobot-venv"
 [[ -x "$VENV/bin/lerobot-train" ]] || bash "$REPO_ROOT/tools/setup-lerobot.sh" >/dev/null
+[[ -f "$DATASET/meta/info.json" ]] || { echo "error: $DATASET/meta/info.json: not a LeRobot dataset (make one with \`ace record\`)" >&2; exit 2; }
+
+# The policy's inputs: the state and the chosen cameras, with the shapes the dataset declares
+# (LeRobot would otherwise feed every image feature of the dataset to the policy).
+INPUTS="$("$VENV/bin/python" - "$DATASET/meta/info.json" "$IMAGES" <<'PY'
+import json, sys
+features = json.load(open(sys.argv[1]))["features"]
+inputs = {"observation.state": {"type": "STATE", "shape": features["observation.state"]["shape"]}}
+for name in sys.argv[2].split(","):
+    key = f"observation.images.{name.strip()}"
+    if key not in features:
+        sys.exit(f"error: IMAGES names `{name}`, but the dataset has no `{key}` "
+                 f"(it has: {', '.join(k for k in features if k.startswith('observation.images.'))})")
+    h, w, c = features[key]["shape"]
+    inputs[key] = {"type": "VISUAL", "shape": [c, h, w]}
+print(json.dumps(inputs))
+PY
+)"
+RESIZE_ARGS=()
+[[ "$RESIZE" == none ]] || RESIZE_ARGS=(--policy.resize_shape="$RESIZE")
+
+case "$TRAINER" in
+    memory) TRAIN=("$VENV/bin/python" "$REPO_ROOT/tools/lerobot/train_in_memory.py") ;;
+    lerobot-train) TRAIN=("$VENV/bin/lerobot-train") ;;
+    *) echo "error: TRAINER=$TRAINER: expected memory or lerobot-train" >&2; exit 2 ;;
+esac
+
 export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1
-exec "$VENV/bin/lerobot-train" \
+exec "${TRAIN[@]}" \
     --dataset.repo_id=ace/demos \
     --dataset.root="$DATASET" \
     --policy.type=diffusion \
     --policy.device="$DEVICE" \
     --policy.push_to_hub=false \
+    --policy.input_features="$INPUTS" \
     --policy.pretrained_backbone_weights=null \
     --policy.use_group_norm=true \
     --policy.down_dims="$DOWN_DIMS" \
-    --policy.horizon=16 \
-    --policy.n_obs_steps=2 \
-    --policy.n_action_steps=8 \
+    "${RESIZE_ARGS[@]}" \
+    --policy.horizon="$HORIZON" \
+    --policy.n_obs_steps="$N_OBS" \
+    --policy.n_action_steps="$N_ACTION" \
+    --policy.drop_n_last_frames=$(( HORIZON - N_ACTION - N_OBS + 1 )) \
+    --policy.optimizer_lr="$LR" \
     --policy.scheduler_warmup_steps="$WARMUP" \
     --batch_size="$BATCH" \
     --steps="$STEPS" \
-    --num_workers=0 \
+    --num_workers="$WORKERS" \
     --log_freq=25 \
     --save_freq="$SAVE_FREQ" \
     --seed="$SEED" \
