@@ -10,8 +10,8 @@ differs.
 Why: for a dataset whose images are stored as images (not video), `LeRobotDataset.__getitem__`
 decodes the PNGs of every column of every row it queries, and a Diffusion Policy sample queries
 `horizon` rows for its actions: with horizon 16 and two cameras that is 38 PNG decodes and
-tensor conversions per sample, ~94 ms on this 2-core machine, 6 s of a batch of 64 against
-~1 s of model compute (docs/benchmarks.md). Here each image the policy reads is decoded once,
+tensor conversions per sample, 1.47 s a batch of 64 on this 2-core machine against 1.08 s of
+model step (tools/lerobot/time_data_path.py; docs/datasets.md). Here each image the policy reads is decoded once,
 kept as uint8, and a batch is a few tensor gathers with LeRobot's query and padding rule
 (indices clamped into the episode, `<key>_is_pad` where they fell outside).
 

@@ -11,7 +11,7 @@
 #        SEED (1000), WARMUP (100: LeRobot's 500 warm-up steps would be half of a short CPU
 #        run), DEVICE (cpu), WORKERS (0), TRAINER (memory: tools/lerobot/train_in_memory.py,
 #        LeRobot's training step on frames decoded once; lerobot-train: LeRobot's own loop,
-#        ~9× slower per step here because it decodes 38 PNGs per sample)
+#        2.3× slower per step here because its loader decodes 38 PNGs per sample)
 #
 # No ImageNet weights (they cannot be fetched here): the ResNet-18 encoders start from scratch
 # with GroupNorm, as LeRobot's own PushT recipe does. Horizon 16, 8 actions per chunk executed:
