@@ -143,24 +143,37 @@ pub fn chunk_from_rows<'a>(
     })
 }
 
-/// The goal mask as a `channels`×`height`×`width` image in `[0, 1]` (value / 255), resized with
-/// nearest neighbour so the three mask values stay exactly three values.
-///
-/// Nearest to each output pixel's centre, `floor((x + 0.5) · mw / width)`: the rule of the
-/// `image` crate's `FilterType::Nearest`, which `ace record` stores its masks with, so a
-/// policy trained on a downsized dataset sees the mask where its demonstrations had it
-/// (`floor(x · mw / width)` would shift it by up to one camera pixel).
-pub fn mask_image(mask: &GoalMask, channels: usize, height: usize, width: usize) -> Vec<f32> {
+/// The goal mask's pixels at a policy's input size, row-major: the mask's own when the sizes
+/// agree, else the pixel nearest to each output pixel's centre, `floor((x + 0.5) · mw / width)`
+/// (the `image` crate's `FilterType::Nearest` rule), so the three mask values stay exactly
+/// three. `ace record` stores its masks with this very function and [`mask_image`] reads
+/// through it, so a policy trained on a downsized dataset sees the mask where its
+/// demonstrations had it (`floor(x · mw / width)` would shift it by up to one camera pixel).
+pub fn resize_mask(mask: &GoalMask, width: u32, height: u32) -> Cow<'_, [u8]> {
     let (mw, mh) = (mask.width() as usize, mask.height() as usize);
     let bytes = mask.as_bytes();
-    let mut plane = Vec::with_capacity(height * width);
-    for y in 0..height {
-        let sy = ((2 * y + 1) * mh / (2 * height)).min(mh - 1);
-        for x in 0..width {
-            let sx = ((2 * x + 1) * mw / (2 * width)).min(mw - 1);
-            plane.push(f32::from(bytes[sy * mw + sx]) / 255.0);
+    if (mw, mh) == (width as usize, height as usize) {
+        return Cow::Borrowed(bytes);
+    }
+    let (w, h) = (width as usize, height as usize);
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        let sy = ((2 * y + 1) * mh / (2 * h)).min(mh - 1);
+        for x in 0..w {
+            let sx = ((2 * x + 1) * mw / (2 * w)).min(mw - 1);
+            out.push(bytes[sy * mw + sx]);
         }
     }
+    Cow::Owned(out)
+}
+
+/// The goal mask as a `channels`×`height`×`width` image in `[0, 1]` (value / 255), sized by
+/// [`resize_mask`].
+pub fn mask_image(mask: &GoalMask, channels: usize, height: usize, width: usize) -> Vec<f32> {
+    let plane = resize_mask(mask, width as u32, height as u32)
+        .iter()
+        .map(|&v| f32::from(v) / 255.0)
+        .collect();
     repeat_plane(plane, channels)
 }
 
@@ -255,9 +268,10 @@ mod tests {
     }
 
     #[test]
-    fn mask_image_samples_as_the_recorder_stores() {
-        // A 320×240 camera mask stored at 128×96 by `ace record` (image's Nearest) and the
-        // policy's input made from the live mask must be the same pixels.
+    fn mask_image_samples_as_images_nearest() {
+        // A 320×240 camera mask downsized by `resize_mask` (what `ace record` stores, and the
+        // policy's input) must be the pixels of image's Nearest, the rule of every dataset
+        // recorded before `resize_mask` existed.
         let pick = BinaryMask::from_fn(320, 240, |x, y| (x * 7 + y * 3) % 11 < 3);
         let place = BinaryMask::from_fn(320, 240, |x, y| {
             (x + y * 5) % 13 == 0 && (x * 7 + y * 3) % 11 >= 3

@@ -17,6 +17,7 @@
 //! and the task text. Ctrl-C keeps every saved episode; labels and provenance per episode are
 //! in `meta/ace_episodes.jsonl` (LeRobot ignores the file).
 
+use std::borrow::Cow;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -26,7 +27,7 @@ use ace_backends::lerobot_dataset::{
     DatasetSpec, DatasetWriter, FrameData, ImageFeature, SO101_NAMES,
 };
 use ace_backends::mujoco::scene::{CUBE_SIZE, LayoutConfig, free_spot};
-use ace_backends::policy_io::{Units, resize_rgb, state_vector};
+use ace_backends::policy_io::{Units, resize_mask, resize_rgb, state_vector};
 use ace_backends::rng::SeededRng;
 use ace_backends::sim::sim_world;
 use ace_core::{
@@ -202,22 +203,10 @@ pub(crate) fn add_frame(
         .images
         .first()
         .map_or(frame.size(), |i| (i.width, i.height));
-    let colour = frame.colour()?;
-    let (rgb, mask) = if frame.size() == want {
-        (
-            std::borrow::Cow::Borrowed(colour),
-            std::borrow::Cow::Borrowed(mask),
-        )
-    } else {
-        use image::imageops::{FilterType, resize};
-        let gray =
-            image::GrayImage::from_raw(mask.width(), mask.height(), mask.as_bytes().to_vec())
-                .context("the mask's buffer")?;
-        let small = resize(&gray, want.0, want.1, FilterType::Nearest);
-        (
-            resize_rgb(colour, want.0, want.1),
-            std::borrow::Cow::Owned(GoalMask::from_gray(want.0, want.1, small.into_raw())?),
-        )
+    let rgb = resize_rgb(frame.colour()?, want.0, want.1);
+    let mask = match resize_mask(mask, want.0, want.1) {
+        Cow::Borrowed(_) => Cow::Borrowed(mask),
+        Cow::Owned(small) => Cow::Owned(GoalMask::from_gray(want.0, want.1, small)?),
     };
     let mask_rgb = mask_rgb(&mask);
     writer.add_frame(FrameData {
