@@ -52,6 +52,7 @@ class InMemoryFrames:
 
     def __init__(self, dataset, keys):
         self.delta = {k: torch.tensor(v) for k, v in dataset.reader.delta_indices.items() if k in keys}
+        self.images = [k for k in keys if dataset.meta.features[k]["dtype"] == "image"]
         files = sorted((Path(dataset.meta.root) / "data").glob("chunk-*/file-*.parquet"))
         columns = {k: [] for k in keys}
         index = []
@@ -60,7 +61,7 @@ class InMemoryFrames:
             index.append(table.column("index").to_numpy())
             for k in keys:
                 col = table.column(k).to_pylist()
-                if dataset.meta.features[k]["dtype"] == "image":
+                if k in self.images:
                     col = [np.asarray(Image.open(io.BytesIO(c["bytes"])).convert("RGB")) for c in col]
                     columns[k].append(torch.from_numpy(np.stack(col)).permute(0, 3, 1, 2).contiguous())
                 else:
@@ -75,7 +76,6 @@ class InMemoryFrames:
         for a, b in zip(ep_from, ep_to):
             self.start[a:b] = int(a)
             self.end[a:b] = int(b)
-        self.images = [k for k in keys if dataset.meta.features[k]["dtype"] == "image"]
 
     def batch(self, idx):
         idx = torch.as_tensor(idx, dtype=torch.long)
