@@ -44,6 +44,15 @@ impl SeededRng {
         self.unit() < p
     }
 
+    /// Two independent standard normal draws (Box–Muller on two uniforms).
+    pub fn gaussian_pair(&mut self) -> (f64, f64) {
+        let u1 = self.unit().max(f64::MIN_POSITIVE);
+        let u2 = self.unit();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (2.0 * std::f64::consts::PI * u2).sin_cos();
+        (r * c, r * s)
+    }
+
     /// Shuffles a slice in place (Fisher–Yates).
     pub fn shuffle<T>(&mut self, v: &mut [T]) {
         for i in (1..v.len()).rev() {

@@ -559,12 +559,9 @@ impl DiffusionPolicy {
             return z;
         }
         // Box–Muller on the seeded generator: reproducible runs without a tensor RNG.
-        let u1 = self.rng.unit().max(f64::MIN_POSITIVE);
-        let u2 = self.rng.unit();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (2.0 * std::f64::consts::PI * u2).sin_cos();
-        self.spare = Some((r * s) as f32);
-        (r * c) as f32
+        let (z, spare) = self.rng.gaussian_pair();
+        self.spare = Some(spare as f32);
+        z as f32
     }
 
     fn randn(&mut self, n: usize) -> Result<Tensor> {
