@@ -32,6 +32,7 @@ mod print;
 #[cfg(feature = "record")]
 mod record;
 #[cfg(all(feature = "record", feature = "so101"))]
+mod record_noise;
 mod record_teleop;
 mod render;
 mod run;

@@ -14,7 +14,9 @@
 //! Each frame holds `observation.state` (what the arm reported), `action` (the command sent,
 //! after the arm's safety clamps) in LeRobot's SO-101 names and units, the camera's RGB image,
 //! `observation.images.mask` (the tracked goal mask as the policy sees it: 127 pick, 255 place)
-//! and the task text. Ctrl-C keeps every saved episode; labels and provenance per episode are
+//! and the task text. With `--action-noise` (simulation) the arm executes the expert's command
+//! plus a wandering offset and `action` is the expert's clean command (see
+//! [`crate::record_noise`]). Ctrl-C keeps every saved episode; labels and provenance per episode are
 //! in `meta/ace_episodes.jsonl` (LeRobot ignores the file).
 
 use std::borrow::Cow;
@@ -23,6 +25,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+use crate::record_noise::ActionNoise;
 use ace_backends::lerobot_dataset::{
     DatasetSpec, DatasetWriter, FrameData, ImageFeature, SO101_NAMES,
 };
@@ -71,6 +74,11 @@ pub(crate) struct RecordArgs {
     /// mask with nearest neighbour so it keeps its three values); default: the camera's.
     #[arg(long, value_parser = parse_size)]
     pub(crate) image_size: Option<(u32, u32)>,
+    /// Simulation: perturb the expert's executed commands by a slowly wandering offset of this
+    /// standard deviation per arm joint, degrees, while recording its clean commands as the
+    /// actions (DART: demonstrations of recovering from the errors a cloned policy makes).
+    #[arg(long, value_name = "DEG", value_parser = parse_noise)]
+    pub(crate) action_noise: Option<f64>,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub(crate) json: bool,
@@ -117,6 +125,8 @@ pub(crate) struct AttemptLabel {
     pub(crate) grasped: Option<bool>,
     /// Why it failed, when it did.
     pub(crate) why: Option<String>,
+    /// The `--action-noise` the arm executed under, degrees (simulation).
+    pub(crate) action_noise_deg: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -139,6 +149,15 @@ struct Summary {
 const PLACE_TOLERANCE_M: f64 = 0.015;
 /// A pick target shows at least this many pixels (a mostly hidden object is a poor demo).
 const MIN_VISIBLE_PX: usize = 80;
+
+fn parse_noise(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (0.0..=30.0).contains(&v) => Ok(v),
+        _ => Err(format!(
+            "expected a standard deviation in degrees from 0 to 30, e.g. 4, found {s:?}"
+        )),
+    }
+}
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
@@ -236,6 +255,10 @@ pub(crate) async fn record(args: RecordArgs, registry: Registry) -> anyhow::Resu
     let cfg = crate::cli::load_config(&args.config, &registry)?;
     anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
     if args.leader_port.is_some() {
+        anyhow::ensure!(
+            args.action_noise.is_none(),
+            "--action-noise perturbs the simulated expert; a teleoperated arm follows its leader"
+        );
         return crate::record_teleop::record(args, cfg, registry).await;
     }
     let arm = cfg.slot(Slot::Arm);
@@ -281,6 +304,7 @@ pub(crate) async fn record(args: RecordArgs, registry: Registry) -> anyhow::Resu
             horizon: cfg.engine.execute_horizon.max(1),
             lost_frames: cfg.engine.lost_frames.max(1),
             image_size: args.image_size,
+            noise_deg: args.action_noise,
         };
         let outcome = episode.run(&mut writer, &args.out, &caught).await;
         let stopped = episode.stack.arm.stop().await;
@@ -371,6 +395,7 @@ struct SimEpisode<'a> {
     horizon: u32,
     lost_frames: u32,
     image_size: Option<(u32, u32)>,
+    noise_deg: Option<f64>,
 }
 
 impl SimEpisode<'_> {
@@ -392,6 +417,13 @@ impl SimEpisode<'_> {
             "the arm's control period is {period_ms} ms: LeRobot datasets need a whole number of \
              frames per second (e.g. control_period_ms = 33.333333333333336 for 30 Hz)"
         );
+        let mut noise = self.noise_deg.map(|deg| {
+            ActionNoise::new(
+                deg.to_radians(),
+                info.control_period.as_secs_f64(),
+                self.seed ^ 0x6461_7274,
+            )
+        });
         let mut frame = s.camera.capture().await?;
         if writer.is_none() {
             *writer = Some(DatasetWriter::create(
@@ -436,6 +468,7 @@ impl SimEpisode<'_> {
             frames: 0,
             grasped: Some(false),
             why: None,
+            action_noise_deg: self.noise_deg,
         };
         let Some(xy) = free_spot(self.layout, &others, &mut rng) else {
             return Ok(AttemptLabel {
@@ -487,7 +520,14 @@ impl SimEpisode<'_> {
                     break 'episode;
                 }
                 let state = s.arm.observe().await?;
-                let sent = s.arm.send(action).await?;
+                let sent = match &mut noise {
+                    // The arm runs the perturbed command; the dataset keeps the expert's.
+                    Some(noise) => {
+                        s.arm.send(&noise.perturb(action)).await?;
+                        action.clone()
+                    }
+                    None => s.arm.send(action).await?,
+                };
                 add_frame(writer, &frame, &state, &mask, &sent, self.task)?;
                 ticks += 1;
                 frame = s.camera.capture().await?;

@@ -140,6 +140,7 @@ pub(crate) async fn record(
                     frames: saved.frames,
                     grasped: None,
                     why: None,
+                    action_noise_deg: None,
                 },
             )?;
         }

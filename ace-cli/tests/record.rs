@@ -249,6 +249,94 @@ fn failed_demonstrations_are_dropped_or_kept_labelled() {
     assert_eq!(DatasetReader::open(&kept).unwrap().info().total_episodes, 1);
 }
 
+/// `--action-noise`: on the same seed as a clean run, the arm went elsewhere (the states differ)
+/// while the actions are still the expert's (its plan from the same start). LeRobot's own tools
+/// then merge the two, keeping the grasped episodes.
+#[test]
+fn noisy_demonstrations_move_the_arm_but_record_the_experts_commands() {
+    let dir = temp("noise");
+    let record = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let mut a: Vec<std::ffi::OsString> = [
+            "record",
+            "-c",
+            "configs/record-sim.toml",
+            "--episodes",
+            "1",
+            "--seed",
+            "11",
+            "--keep-failed",
+            "--json",
+        ]
+        .iter()
+        .chain(extra)
+        .map(Into::into)
+        .collect();
+        a.extend(["--out".into(), out.clone().into()]);
+        let refs: Vec<&std::ffi::OsStr> = a.iter().map(|s| s.as_os_str()).collect();
+        assert_eq!(ace_json(&refs)["episodes"], 1);
+        out
+    };
+    let clean = record("clean", &[]);
+    // 1.5°: enough to move the arm, little enough that the grasp usually survives (and then
+    // LeRobot's merge has two episodes to merge).
+    let noisy = record("noisy", &["--action-noise", "1.5"]);
+    let label = &labels(&noisy)[0];
+    assert_eq!(label["action_noise_deg"], 1.5, "{label}");
+    assert!(labels(&clean)[0]["action_noise_deg"].is_null());
+
+    let (c, n) = (
+        DatasetReader::open(&clean).unwrap(),
+        DatasetReader::open(&noisy).unwrap(),
+    );
+    let (cs, ns) = (
+        c.vectors(0, "observation.state").unwrap(),
+        n.vectors(0, "observation.state").unwrap(),
+    );
+    let (ca, na) = (
+        c.vectors(0, "action").unwrap(),
+        n.vectors(0, "action").unwrap(),
+    );
+    // The approach (the first 1.5 s) is planned once from the rest pose: the same commands.
+    for (k, (a, b)) in ca.iter().zip(&na).take(40).enumerate() {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() < 1e-3, "frame {k}: {a:?} vs {b:?}");
+        }
+    }
+    // ... while the arm followed the perturbed ones: degrees away from the clean run.
+    let apart = cs
+        .iter()
+        .zip(&ns)
+        .take(40)
+        .flat_map(|(a, b)| a[..5].iter().zip(&b[..5]).map(|(x, y)| (x - y).abs()))
+        .fold(0.0f32, f32::max);
+    assert!(apart > 0.5, "the states moved by at most {apart}°");
+
+    let Some(python) = lerobot_python() else {
+        eprintln!("skipped LeRobot's merge: no .lerobot-venv (tools/setup-lerobot.sh makes it)");
+        return;
+    };
+    let merged = dir.join("merged");
+    let run = std::process::Command::new(python)
+        .arg(root().join("tools/lerobot/merge_grasped.py"))
+        .args([&merged, &clean, &noisy])
+        .env("HF_HUB_OFFLINE", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(stdout.trim().lines().last().unwrap())
+        .unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    let grasped = usize::from(label["grasped"] == true);
+    assert_eq!(report["episodes"], 1 + grasped, "{report}");
+    let m = DatasetReader::open(&merged).unwrap();
+    assert_eq!(m.info().total_episodes as usize, 1 + grasped);
+}
+
 #[test]
 fn an_existing_dataset_is_never_overwritten() {
     let dir = temp("exists");

@@ -11,7 +11,10 @@
 #        SEED (1000), WARMUP (100: LeRobot's 500 warm-up steps would be half of a short CPU
 #        run), DEVICE (cpu), WORKERS (0), TRAINER (memory: tools/lerobot/train_in_memory.py,
 #        LeRobot's training step on frames decoded once; lerobot-train: LeRobot's own loop,
-#        2.3× slower per step here because its loader decodes 38 PNGs per sample)
+#        2.3× slower per step here because its loader decodes 38 PNGs per sample),
+#        INIT_FROM (a checkpoint's pretrained_model directory: fine-tune its weights, through
+#        LeRobot's `--policy.path`, instead of starting from scratch; the shape keys above
+#        must match it)
 #
 # No ImageNet weights (they cannot be fetched here): the ResNet-18 encoders start from scratch
 # with GroupNorm, as LeRobot's own PushT recipe does. Horizon 16, 8 actions per chunk executed:
@@ -58,6 +61,14 @@ for name in sys.argv[2].split(","):
 print(json.dumps(inputs))
 PY
 )"
+POLICY_ARG=(--policy.type=diffusion)
+if [[ -n "${INIT_FROM:-}" ]]; then
+    [[ -f "$INIT_FROM/model.safetensors" && -f "$INIT_FROM/config.json" ]] || {
+        echo "error: INIT_FROM=$INIT_FROM: expected a checkpoint's pretrained_model directory (model.safetensors, config.json)" >&2
+        exit 2
+    }
+    POLICY_ARG=(--policy.path="$INIT_FROM")
+fi
 RESIZE_ARGS=()
 [[ "$RESIZE" == none ]] || RESIZE_ARGS=(--policy.resize_shape="$RESIZE")
 
@@ -71,7 +82,7 @@ export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1
 exec "${TRAIN[@]}" \
     --dataset.repo_id=ace/demos \
     --dataset.root="$DATASET" \
-    --policy.type=diffusion \
+    "${POLICY_ARG[@]}" \
     --policy.device="$DEVICE" \
     --policy.push_to_hub=false \
     --policy.input_features="$INPUTS" \
