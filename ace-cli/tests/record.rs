@@ -104,7 +104,7 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         eprintln!("skipped LeRobot's check: no .lerobot-venv (tools/setup-lerobot.sh makes it)");
         return;
     };
-    let check = std::process::Command::new(python)
+    let check = std::process::Command::new(&python)
         .arg(root().join("tools/lerobot/check_dataset.py"))
         .arg(&out)
         .args(["--episodes", "2", "--fps", "30", "--rrd-dir"])
@@ -167,6 +167,38 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
             .unwrap()
             .contains("\"loss\"")
     );
+    // The copycat test runs on it: one line per frame asked for, every distance a number.
+    let episodes: Vec<PathBuf> = ["file-000.parquet", "file-001.parquet"]
+        .iter()
+        .map(|f| out.join("data/chunk-000").join(f))
+        .collect();
+    let sens = std::process::Command::new(python)
+        .arg(root().join("tools/lerobot/mask_sensitivity.py"))
+        .arg(&model)
+        .args(&episodes)
+        .args(["--frames", "0,8", "--steps", "2"])
+        .output()
+        .unwrap();
+    let report = String::from_utf8_lossy(&sens.stdout);
+    assert!(
+        sens.status.success(),
+        "{report}{}",
+        String::from_utf8_lossy(&sens.stderr)
+    );
+    let rows: Vec<serde_json::Value> = report
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert_eq!(rows.len(), 2, "{report}");
+    for r in &rows {
+        assert_eq!(r["pairs"], 2, "{r}");
+        for k in ["noise", "mask", "state", "expert"] {
+            assert!(r[k].as_f64().is_some_and(|d| d >= 0.0), "{r}");
+        }
+    }
+    // The two demonstrations go to different places: the expert's chunks differ by the time
+    // the arm has moved.
+    assert!(rows[1]["expert"].as_f64().unwrap() > 0.1, "{report}");
     // ACE runs what it wrote.
     #[cfg(feature = "candle")]
     {
