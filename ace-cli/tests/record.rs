@@ -30,6 +30,24 @@ fn labels(root: &Path) -> Vec<serde_json::Value> {
 
 use ace_testkit::lerobot_python;
 
+/// Runs one of `tools/lerobot/`'s scripts with LeRobot's interpreter, offline, and returns its
+/// standard output; fails the test, with both outputs, when the script fails.
+fn lerobot_tool(python: &Path, script: &str, args: &[&std::ffi::OsStr]) -> String {
+    let run = std::process::Command::new(python)
+        .arg(root().join("tools/lerobot").join(script))
+        .args(args)
+        .env("HF_HUB_OFFLINE", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(
+        run.status.success(),
+        "{script} failed: {stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    stdout
+}
+
 #[test]
 fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
     let dir = temp("sim");
@@ -104,18 +122,18 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         eprintln!("skipped LeRobot's check: no .lerobot-venv (tools/setup-lerobot.sh makes it)");
         return;
     };
-    let check = std::process::Command::new(&python)
-        .arg(root().join("tools/lerobot/check_dataset.py"))
-        .arg(&out)
-        .args(["--episodes", "2", "--fps", "30", "--rrd-dir"])
-        .arg(dir.join("rrd"))
-        .output()
-        .unwrap();
-    let report = String::from_utf8_lossy(&check.stdout);
-    assert!(
-        check.status.success(),
-        "LeRobot refused the dataset: {report}\n{}",
-        String::from_utf8_lossy(&check.stderr)
+    let report = lerobot_tool(
+        &python,
+        "check_dataset.py",
+        args![
+            out,
+            "--episodes",
+            "2",
+            "--fps",
+            "30",
+            "--rrd-dir",
+            dir.join("rrd")
+        ],
     );
     let v: serde_json::Value = serde_json::from_str(report.lines().last().unwrap()).unwrap();
     assert_eq!(v["frames"].as_u64(), Some(info.total_frames), "{v}");
@@ -172,18 +190,18 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         .iter()
         .map(|f| out.join("data/chunk-000").join(f))
         .collect();
-    let sens = std::process::Command::new(python)
-        .arg(root().join("tools/lerobot/mask_sensitivity.py"))
-        .arg(&model)
-        .args(&episodes)
-        .args(["--frames", "0,8", "--steps", "2"])
-        .output()
-        .unwrap();
-    let report = String::from_utf8_lossy(&sens.stdout);
-    assert!(
-        sens.status.success(),
-        "{report}{}",
-        String::from_utf8_lossy(&sens.stderr)
+    let report = lerobot_tool(
+        &python,
+        "mask_sensitivity.py",
+        args![
+            model,
+            episodes[0],
+            episodes[1],
+            "--frames",
+            "0,8",
+            "--steps",
+            "2"
+        ],
     );
     let rows: Vec<serde_json::Value> = report
         .lines()
@@ -349,18 +367,7 @@ fn noisy_demonstrations_move_the_arm_but_record_the_experts_commands() {
         return;
     };
     let merged = dir.join("merged");
-    let run = std::process::Command::new(python)
-        .arg(root().join("tools/lerobot/merge_grasped.py"))
-        .args([&merged, &clean, &noisy])
-        .env("HF_HUB_OFFLINE", "1")
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    let stdout = lerobot_tool(&python, "merge_grasped.py", args![merged, clean, noisy]);
     let report: serde_json::Value = serde_json::from_str(stdout.trim().lines().last().unwrap())
         .unwrap_or_else(|e| panic!("{e}: {stdout}"));
     let grasped = usize::from(label["grasped"] == true);
