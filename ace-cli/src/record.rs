@@ -154,7 +154,7 @@ fn parse_noise(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && (0.0..=30.0).contains(&v) => Ok(v),
         _ => Err(format!(
-            "expected a standard deviation in degrees from 0 to 30, e.g. 4, found {s:?}"
+            "expected a standard deviation in degrees from 0 to 30, e.g. 2, found {s:?}"
         )),
     }
 }
