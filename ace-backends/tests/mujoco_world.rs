@@ -140,6 +140,41 @@ async fn camera_passes_the_behavior_suite_and_masks_sit_where_poses_project() {
     );
 }
 
+/// `[arm.variation] start_pose_deg`: the arm starts, and holds, a seeded pose near the rest
+/// pose; the cubes stand where they stand without it.
+#[tokio::test]
+async fn the_arm_starts_near_the_rest_pose_when_asked() {
+    async fn start(seed: u64, deg: f64) -> (Vec<f64>, Vec<[f64; 3]>) {
+        let cfg: toml::Table =
+            toml::from_str(&format!("[variation]\nstart_pose_deg = {deg}")).unwrap();
+        let mut s = sim(seed, cfg, toml::Table::new());
+        s.arm.connect().await.unwrap();
+        let first = s.arm.observe().await.unwrap().positions;
+        let truth = s.world.truth().await.unwrap();
+        (first, truth.objects.iter().map(|o| o.position).collect())
+    }
+    let rest = MujocoArmConfig::default().rest_pose;
+    let (at_rest, cubes) = start(3, 0.0).await;
+    for (q, r) in at_rest.iter().zip(&rest) {
+        assert!(
+            (q - r).abs() < 0.02,
+            "{at_rest:?} is not the rest pose {rest:?}"
+        );
+    }
+    let (moved, same_cubes) = start(3, 15.0).await;
+    assert_eq!(cubes, same_cubes, "the start pose moves no cube");
+    let apart = moved
+        .iter()
+        .zip(&rest)
+        .map(|(q, r)| (q - r).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        apart > 2f64.to_radians() && apart < 16f64.to_radians(),
+        "{moved:?} from {rest:?}"
+    );
+    assert_ne!(start(4, 15.0).await.0, moved, "another seed, another pose");
+}
+
 #[tokio::test]
 async fn the_same_seed_gives_the_same_trajectory() {
     async fn trace(seed: u64) -> Vec<f64> {

@@ -1,7 +1,8 @@
 //! `[arm.variation]`: seeded changes to how a scene looks, so that perception trained or tuned
 //! on rendered frames is not fit to one picture (#15): cube colours, the table's colour, the
-//! lights, the camera's pose, and objects that are not cubes. All off by default; what the arm
-//! can do is never changed (the same layout rules, the same physics).
+//! lights, the camera's pose, and objects that are not cubes; and where the arm starts, so that
+//! demonstrations do not all begin from one pose (#19). All off by default; what the arm can do
+//! is never changed (the same layout rules, the same physics).
 
 use mujoco_rs::prelude::*;
 use serde::Deserialize;
@@ -28,6 +29,11 @@ pub struct VariationConfig {
     /// How many objects that are not cubes (cylinders and spheres of random colours) to place
     /// among the cubes.
     pub distractors: usize,
+    /// Start each joint of the arm up to ± this from the rest pose, degrees (the gripper open
+    /// as always). Why: a policy cloned from demonstrations that all start at one pose learns to
+    /// read where an approach is heading from the joint angles alone and ignores its mask
+    /// (docs/benchmarks.md, the third learned-policy run).
+    pub start_pose_deg: f64,
 }
 
 impl VariationConfig {
@@ -38,6 +44,7 @@ impl VariationConfig {
             ("light", self.light, 1.0),
             ("camera_m", self.camera_m, 0.1),
             ("camera_deg", self.camera_deg, 20.0),
+            ("start_pose_deg", self.start_pose_deg, 30.0),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(Error::config(format!(
@@ -75,6 +82,17 @@ fn hsv(h: f64, s: f64, v: f64) -> [u8; 3] {
     };
     let m = v - c;
     [r, g, b].map(|u| ((u + m) * 255.0).round() as u8)
+}
+
+/// Where the arm starts for `seed`: `rest` with each joint moved by up to ± `start_pose_deg`,
+/// from a stream of its own (turning it on moves no cube and changes no colour).
+pub fn start_pose(cfg: &VariationConfig, rest: &[f64; 5], seed: u64) -> [f64; 5] {
+    if cfg.start_pose_deg == 0.0 {
+        return *rest;
+    }
+    let mut rng = SeededRng::new(seed ^ 0x7374_6172_7470_6f73);
+    let span = cfg.start_pose_deg.to_radians();
+    rest.map(|q| q + rng.range(-span, span))
 }
 
 /// Random face colours, when asked for.
@@ -181,5 +199,34 @@ pub fn apply(cfg: &VariationConfig, model: &mut MjModel, rng: &mut SeededRng) {
             let out = turn * q;
             model.cam_quat_mut()[i] = [out.w, out.i, out.j, out.k];
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn start_pose_is_the_rest_pose_unless_asked_and_then_near_it() {
+        let rest = [1.9, -1.0, 1.2, 1.0, 0.0];
+        let off = VariationConfig::default();
+        assert_eq!(start_pose(&off, &rest, 7), rest);
+        let on = VariationConfig {
+            start_pose_deg: 10.0,
+            ..VariationConfig::default()
+        };
+        let a = start_pose(&on, &rest, 7);
+        assert_eq!(a, start_pose(&on, &rest, 7), "the same seed, the same pose");
+        assert_ne!(a, start_pose(&on, &rest, 8), "another seed, another pose");
+        assert_ne!(a, rest);
+        for (q, r) in a.iter().zip(&rest) {
+            assert!((q - r).abs() <= 10f64.to_radians(), "{q} from {r}");
+        }
+        let bad = VariationConfig {
+            start_pose_deg: 45.0,
+            ..VariationConfig::default()
+        };
+        let e = bad.check("x.toml").unwrap_err().to_string();
+        assert!(e.contains("start_pose_deg"), "{e}");
     }
 }

@@ -302,18 +302,19 @@ impl World {
                 Some((b as u32 + 1, name.to_string()))
             })
             .collect();
-        // Start at the rest pose, holding it, gripper open.
+        // Start at the rest pose (or the variation's pose near it), holding it, gripper open.
+        let start = variation::start_pose(&config.variation, &config.rest_pose, seed);
         {
             let qpos = data.qpos_mut();
             for (i, &a) in arm_qpos.iter().enumerate() {
-                qpos[a] = config.rest_pose[i];
+                qpos[a] = start[i];
             }
             qpos[gripper_qpos] = config.gripper_open_rad;
         }
         {
             let ctrl = data.ctrl_mut();
             for (i, &c) in arm_ctrl.iter().enumerate() {
-                ctrl[c] = config.rest_pose[i];
+                ctrl[c] = start[i];
             }
             ctrl[gripper_ctrl] = config.gripper_open_rad;
         }
