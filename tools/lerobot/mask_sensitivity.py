@@ -20,18 +20,13 @@ the episodes (`expert`, printed alongside).
 """
 
 import argparse
-import contextlib
-import io
 import json
-import sys
 
 import numpy as np
 import pyarrow.parquet as pq
 import torch
-from PIL import Image
 
-from lerobot.policies import make_pre_post_processors
-from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+import loaded_policy
 
 MASK = "observation.images.mask"
 
@@ -47,24 +42,14 @@ def main():
     if len(a.episodes) < 2:
         ap.error("needs at least two episodes (their masks and states are swapped)")
 
-    # LeRobot prints while it loads; stdout carries only the JSON lines.
-    with contextlib.redirect_stdout(sys.stderr):
-        policy = DiffusionPolicy.from_pretrained(a.checkpoint)
-    policy.eval()
-    from diffusers import DDIMScheduler, DDPMScheduler
-
-    kind = DDIMScheduler if a.scheduler == "DDIM" else DDPMScheduler
-    policy.diffusion.noise_scheduler = kind.from_config(policy.diffusion.noise_scheduler.config)
-    policy.diffusion.num_inference_steps = a.steps
+    policy, pre, post = loaded_policy.load(a.checkpoint, a.scheduler, a.steps)
     if MASK not in policy.config.input_features or len(policy.config.image_features) != 1:
         raise SystemExit(f"error: {a.checkpoint}: expected a mask-only policy (its one image: {MASK})")
-    pre, post = make_pre_post_processors(policy.config, pretrained_path=a.checkpoint)
     n_act = policy.config.n_action_steps
     eps = [pq.read_table(p, columns=["observation.state", "action", MASK]).to_pydict() for p in a.episodes]
 
     def mask(ep, i):
-        rgb = np.asarray(Image.open(io.BytesIO(ep[MASK][i]["bytes"])).convert("RGB")).copy()
-        return torch.from_numpy(rgb).permute(2, 0, 1)[None].float() / 255.0
+        return loaded_policy.image(ep[MASK][i])
 
     def chunk(state, image, seed):
         torch.manual_seed(seed)

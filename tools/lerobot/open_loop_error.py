@@ -13,16 +13,13 @@ Prints one JSON line per file: mean absolute error per action dimension over all
 """
 
 import argparse
-import io
 import json
 
 import numpy as np
 import pyarrow.parquet as pq
 import torch
-from PIL import Image
 
-from lerobot.policies import make_pre_post_processors
-from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+import loaded_policy
 
 
 def main():
@@ -34,16 +31,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
 
-    policy = DiffusionPolicy.from_pretrained(a.checkpoint)
-    policy.eval()
-    # The sampler as `[policy] scheduler` / `inference_steps` choose it in ACE: LeRobot builds
-    # its scheduler once, from the config, so swap it on the loaded model.
-    from diffusers import DDIMScheduler, DDPMScheduler
-
-    kind = DDIMScheduler if a.scheduler == "DDIM" else DDPMScheduler
-    policy.diffusion.noise_scheduler = kind.from_config(policy.diffusion.noise_scheduler.config)
-    policy.diffusion.num_inference_steps = a.steps
-    pre, post = make_pre_post_processors(policy.config, pretrained_path=a.checkpoint)
+    policy, pre, post = loaded_policy.load(a.checkpoint, a.scheduler, a.steps)
     images = [k for k in policy.config.input_features if k.startswith("observation.images.")]
     n_act = policy.config.n_action_steps
     torch.manual_seed(a.seed)
@@ -55,8 +43,7 @@ def main():
             policy.reset()
             obs = {"observation.state": torch.tensor([t["observation.state"][i]], dtype=torch.float32)}
             for k in images:
-                rgb = np.asarray(Image.open(io.BytesIO(t[k][i]["bytes"])).convert("RGB"))
-                obs[k] = torch.from_numpy(rgb).permute(2, 0, 1)[None].float() / 255.0
+                obs[k] = loaded_policy.image(t[k][i])
             obs["task"] = [""]
             with torch.no_grad():
                 first = policy.select_action(pre(obs))
