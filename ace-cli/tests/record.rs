@@ -210,7 +210,7 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
     assert_eq!(rows.len(), 2, "{report}");
     for r in &rows {
         assert_eq!(r["pairs"], 2, "{r}");
-        for k in ["noise", "mask", "state", "expert"] {
+        for k in ["noise", "mask", "state", "expert", "features"] {
             assert!(r[k].as_f64().is_some_and(|d| d >= 0.0), "{r}");
         }
     }

@@ -16,7 +16,9 @@ targets), with LeRobot's own `select_action` and the same sampling noise:
 - `noise`: how far it moves with other sampling noise (the scale of "no difference").
 Each in degrees, mean absolute over the 5 arm joints and the chunk; one JSON line per frame.
 A policy that reads its mask moves by about as much as the expert's own chunks differ between
-the episodes (`expert`, printed alongside).
+the episodes (`expert`, printed alongside). `features` says where a blind policy goes blind: how
+much the image encoder's output changes between A's and B's mask, in % of its size (near 0: the
+encoder gives every mask the same features, and no amount of training the rest can help).
 """
 
 import argparse
@@ -59,11 +61,19 @@ def main():
             batch = pre(obs)
             return np.array([post(policy.select_action(batch))[0].numpy() for _ in range(n_act)])
 
+    encoder = policy.diffusion.rgb_encoder
+    if isinstance(encoder, torch.nn.ModuleList):
+        encoder = encoder[0]
+
+    def features(state, image):
+        with torch.no_grad():
+            return encoder(pre({"observation.state": torch.tensor([state], dtype=torch.float32), MASK: image, "task": [""]})[MASK])[0]
+
     def apart(x, y):
         return float(np.abs(np.asarray(x)[:, :5] - np.asarray(y)[:, :5]).mean())
 
     for i in (int(f) for f in a.frames.split(",")):
-        rows = {"noise": [], "mask": [], "state": [], "expert": []}
+        rows = {"noise": [], "mask": [], "state": [], "expert": [], "features": []}
         for k, A in enumerate(eps):
             B = eps[(k + 1) % len(eps)]
             if i + n_act > min(len(A["action"]), len(B["action"])):
@@ -72,6 +82,9 @@ def main():
             rows["noise"].append(apart(chunk(A["observation.state"][i], mask(A, i), 1), base))
             rows["mask"].append(apart(chunk(A["observation.state"][i], mask(B, i), 0), base))
             rows["state"].append(apart(chunk(B["observation.state"][i], mask(A, i), 0), base))
+            fa = features(A["observation.state"][i], mask(A, i))
+            fb = features(A["observation.state"][i], mask(B, i))
+            rows["features"].append(100.0 * float((fa - fb).norm() / fa.norm()))
             rows["expert"].append(apart(A["action"][i : i + n_act], B["action"][i : i + n_act]))
         print(json.dumps({"frame": i, "pairs": len(rows["mask"]), **{k: round(float(np.mean(v)), 2) for k, v in rows.items()}}), flush=True)
 
