@@ -12,6 +12,8 @@
 #        run), DEVICE (cpu), WORKERS (0), TRAINER (memory: tools/lerobot/train_in_memory.py,
 #        LeRobot's training step on frames decoded once; lerobot-train: LeRobot's own loop,
 #        2.3× slower per step here because its loader decodes 38 PNGs per sample),
+#        IMAGE_STATS (dataset: normalise each camera with the dataset's own mean and std;
+#        imagenet: LeRobot's default, ImageNet's, which only fits ImageNet-pretrained encoders),
 #        INIT_FROM (a checkpoint's pretrained_model directory: fine-tune its weights, through
 #        LeRobot's `--policy.path`, instead of starting from scratch; the shape keys above
 #        must match it)
@@ -39,6 +41,7 @@ SEED="${SEED:-1000}"
 WARMUP="${WARMUP:-100}"
 WORKERS="${WORKERS:-0}"
 TRAINER="${TRAINER:-memory}"
+IMAGE_STATS="${IMAGE_STATS:-dataset}"
 HORIZON=16
 N_ACTION=8
 VENV="$REPO_ROOT/.lerobot-venv"
@@ -69,6 +72,14 @@ if [[ -n "${INIT_FROM:-}" ]]; then
     }
     POLICY_ARG=(--policy.path="$INIT_FROM")
 fi
+# ImageNet's statistics turn a mask's empty background into -2.1, and the convolutions' zero
+# padding then makes the image's border the strongest feature: a from-scratch encoder trained
+# that way gave the same features for every mask (docs/benchmarks.md, the fourth run).
+case "$IMAGE_STATS" in
+    dataset) USE_IMAGENET_STATS=false ;;
+    imagenet) USE_IMAGENET_STATS=true ;;
+    *) echo "error: IMAGE_STATS=$IMAGE_STATS: expected dataset or imagenet" >&2; exit 2 ;;
+esac
 RESIZE_ARGS=()
 [[ "$RESIZE" == none ]] || RESIZE_ARGS=(--policy.resize_shape="$RESIZE")
 
@@ -82,6 +93,7 @@ export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1
 exec "${TRAIN[@]}" \
     --dataset.repo_id=ace/demos \
     --dataset.root="$DATASET" \
+    --dataset.use_imagenet_stats="$USE_IMAGENET_STATS" \
     "${POLICY_ARG[@]}" \
     --policy.device="$DEVICE" \
     --policy.push_to_hub=false \
