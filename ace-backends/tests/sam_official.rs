@@ -1,8 +1,9 @@
 //! `onnx-sam` on Segment Anything's own decoder architecture, exported with its own
 //! `SamOnnxModel` (tools/onnx/make_sam_official.py): the weights are written here from the
-//! script's deterministic rule, then ace's answers are held against Python onnxruntime's (must
-//! be equal, bit for bit) and torch `SamPredictor`'s (pixel agreement) on a 320×240 rendered
-//! frame and a 1920×1080 synthetic one, with one click and with two.
+//! script's deterministic rule, then ace's answers are held against Python onnxruntime's (equal
+//! to float rounding: the fixture's numbers come from the machine that made them, and
+//! onnxruntime's kernels differ by CPU) and torch `SamPredictor`'s (pixel agreement) on a
+//! 320×240 rendered frame and a 1920×1080 synthetic one, with one click and with two.
 #![cfg(feature = "onnx")]
 
 use std::path::{Path, PathBuf};
@@ -193,22 +194,26 @@ async fn the_official_decoder_answers_like_onnxruntime_and_sam_predictor() {
                     let t = token(c);
                     let want = &py["masks"][t];
                     let iou = py["iou"][t].as_f64().unwrap();
-                    // Compared as the f32 both sides hold (JSON's f64 text may be 1 ulp off).
-                    assert_eq!(
-                        c.metadata["predicted_iou"].as_f64().unwrap() as f32,
-                        iou as f32,
-                        "{fname} {decoder} {pname} token {t}: predicted IoU vs onnxruntime"
+                    // Bit for bit on the fixture's machine; elsewhere onnxruntime picks other
+                    // kernels (AVX2, AVX-512, ...) whose sums round differently: one CI machine
+                    // gave 0.03416623 for 0.03416621. Rounding may flip a pixel whose logit is
+                    // within an ulp of 0, never more than a handful.
+                    let got_iou = c.metadata["predicted_iou"].as_f64().unwrap();
+                    assert!(
+                        (got_iou - iou).abs() <= 1e-6,
+                        "{fname} {decoder} {pname} token {t}: predicted IoU {got_iou} vs onnxruntime's {iou}"
                     );
-                    assert_eq!(
-                        c.mask.area() as u64,
-                        want["area"].as_u64().unwrap(),
-                        "{fname} {decoder} {pname} token {t}: area"
+                    let (area, want_area) = (c.mask.area() as i64, want["area"].as_i64().unwrap());
+                    let flips = (c.mask.width() * c.mask.height()) as i64 / 100_000 + 2;
+                    assert!(
+                        (area - want_area).abs() <= flips,
+                        "{fname} {decoder} {pname} token {t}: area {area} vs onnxruntime's {want_area}"
                     );
-                    assert_eq!(
-                        fnv64(&c.mask),
-                        want["fnv64"].as_str().unwrap(),
-                        "{fname} {decoder} {pname} token {t}: mask vs onnxruntime"
-                    );
+                    if fnv64(&c.mask) != want["fnv64"].as_str().unwrap() {
+                        println!(
+                            "{fname} {decoder} {pname} token {t}: not bit-identical to the fixture's onnxruntime (area {area} vs {want_area})"
+                        );
+                    }
                 }
                 // Against SAM's own predictor: the same mask of its answer (multimask output
                 // = tokens 1–3; single output = token 0; the single-mask export's one click =
