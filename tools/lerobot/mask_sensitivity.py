@@ -50,9 +50,6 @@ def main():
     n_act = policy.config.n_action_steps
     eps = [pq.read_table(p, columns=["observation.state", "action", MASK]).to_pydict() for p in a.episodes]
 
-    def mask(ep, i):
-        return loaded_policy.image(ep[MASK][i])
-
     def chunk(state, image, seed):
         torch.manual_seed(seed)
         policy.reset()
@@ -78,12 +75,14 @@ def main():
             B = eps[(k + 1) % len(eps)]
             if i + n_act > min(len(A["action"]), len(B["action"])):
                 continue
-            base = chunk(A["observation.state"][i], mask(A, i), 0)
-            rows["noise"].append(apart(chunk(A["observation.state"][i], mask(A, i), 1), base))
-            rows["mask"].append(apart(chunk(A["observation.state"][i], mask(B, i), 0), base))
-            rows["state"].append(apart(chunk(B["observation.state"][i], mask(A, i), 0), base))
-            fa = features(A["observation.state"][i], mask(A, i))
-            fb = features(A["observation.state"][i], mask(B, i))
+            # Each episode's state and mask at frame i, decoded once for all the swaps.
+            sa, sb = A["observation.state"][i], B["observation.state"][i]
+            ma, mb = loaded_policy.image(A[MASK][i]), loaded_policy.image(B[MASK][i])
+            base = chunk(sa, ma, 0)
+            rows["noise"].append(apart(chunk(sa, ma, 1), base))
+            rows["mask"].append(apart(chunk(sa, mb, 0), base))
+            rows["state"].append(apart(chunk(sb, ma, 0), base))
+            fa, fb = features(sa, ma), features(sa, mb)
             rows["features"].append(100.0 * float((fa - fb).norm() / fa.norm()))
             rows["expert"].append(apart(A["action"][i : i + n_act], B["action"][i : i + n_act]))
         print(json.dumps({"frame": i, "pairs": len(rows["mask"]), **{k: round(float(np.mean(v)), 2) for k, v in rows.items()}}), flush=True)
