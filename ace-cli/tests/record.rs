@@ -152,6 +152,7 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
             ("BATCH", "4"),
             ("SAVE_FREQ", "2"),
             ("ACE_CHECK_FRAMES", "16"),
+            ("STATE_NOISE", "2.5"),
         ])
         .output()
         .unwrap();
@@ -166,6 +167,11 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         .find_map(|l| serde_json::from_str(l).ok())
         .unwrap_or_else(|| panic!("no check report: {log}"));
     assert_eq!(checked["checked_samples"], 16, "{checked}");
+    // The state noise reached the trainer (it is not one of lerobot-train's arguments).
+    let training: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("ace_training.json")).unwrap())
+            .unwrap();
+    assert_eq!(training["state_noise"], 2.5, "{training}");
     let model = run.join("checkpoints/last/pretrained_model");
     let config: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();

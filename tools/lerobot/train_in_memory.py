@@ -16,6 +16,12 @@ kept as uint8, and a batch is a few tensor gathers with LeRobot's query and padd
 (indices clamped into the episode, `<key>_is_pad` where they fell outside).
 
 Writes OUT/train_log.jsonl: one line per logged step (step, loss, grad_norm, lr, seconds).
+With ACE_STATE_NOISE=S (the state's units: degrees on the joints, 0-100 on the gripper) every
+batch's `observation.state` gets Gaussian noise of standard deviation S before it is normalised,
+and the actions stay the expert's. LeRobot has no option for it. Why: a policy that sees the exact
+joint angles can predict an approach from them alone and ignore its mask (the copycat shortcut,
+docs/benchmarks.md), and from a perturbed state the expert's own next targets lead back to its
+path. OUT/ace_training.json records the value.
 With ACE_CHECK_FRAMES=N it first compares N samples (episode starts and ends among them, where
 the padding rule matters) with `LeRobotDataset.__getitem__`, and stops on any difference.
 """
@@ -111,8 +117,21 @@ def check_against_lerobot(frames, dataset, n):
     print(json.dumps({"checked_samples": int(len(idx)), "keys": sorted(ours)}), flush=True)
 
 
+def state_noise_std():
+    """ACE_STATE_NOISE as a non-negative number (0 when unset)."""
+    raw = os.environ.get("ACE_STATE_NOISE", "0")
+    try:
+        value = float(raw)
+    except ValueError:
+        value = -1.0
+    if not value >= 0.0 or value == float("inf"):
+        raise SystemExit(f"error: ACE_STATE_NOISE={raw!r}: expected a standard deviation >= 0, in the state's units")
+    return value
+
+
 @parser.wrap()
 def train(cfg: TrainPipelineConfig):
+    state_noise = state_noise_std()
     cfg.validate()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     if cfg.seed is not None:
@@ -153,6 +172,9 @@ def train(cfg: TrainPipelineConfig):
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = open(out / "train_log.jsonl", "a")
+    (out / "ace_training.json").write_text(json.dumps({"trainer": "memory", "state_noise": state_noise}) + "\n")
+    # Its own generator: the noise does not shift the draws of the sampler or the policy.
+    noise = torch.Generator().manual_seed(cfg.seed if cfg.seed is not None else 0)
     task = dataset.meta.tasks.index[0] if len(dataset.meta.tasks) else ""
     policy.train()
     start = time.perf_counter()
@@ -160,6 +182,9 @@ def train(cfg: TrainPipelineConfig):
     for step in range(1, cfg.steps + 1):
         idx = next(it)
         batch = frames.batch(idx)
+        if state_noise > 0:
+            state = batch["observation.state"]
+            batch["observation.state"] = state + state_noise * torch.randn(state.shape, generator=noise)
         batch["task"] = [task] * len(idx)
         batch = preprocessor(batch)
         loss, _ = policy.forward(batch)

@@ -14,6 +14,8 @@
 #        2.3× slower per step here because its loader decodes 38 PNGs per sample),
 #        IMAGE_STATS (dataset: normalise each camera with the dataset's own mean and std;
 #        imagenet: LeRobot's default, ImageNet's, which only fits ImageNet-pretrained encoders),
+#        STATE_NOISE (0: the standard deviation of Gaussian noise added to each training batch's
+#        observation.state, in its units: degrees, gripper 0-100; only TRAINER=memory),
 #        INIT_FROM (a checkpoint's pretrained_model directory: fine-tune its weights, through
 #        LeRobot's `--policy.path`, instead of starting from scratch; the shape keys above
 #        must match it)
@@ -42,6 +44,7 @@ WARMUP="${WARMUP:-100}"
 WORKERS="${WORKERS:-0}"
 TRAINER="${TRAINER:-memory}"
 IMAGE_STATS="${IMAGE_STATS:-dataset}"
+STATE_NOISE="${STATE_NOISE:-0}"
 HORIZON=16
 N_ACTION=8
 VENV="$REPO_ROOT/.lerobot-venv"
@@ -85,11 +88,14 @@ RESIZE_ARGS=()
 
 case "$TRAINER" in
     memory) TRAIN=("$VENV/bin/python" "$REPO_ROOT/tools/lerobot/train_in_memory.py") ;;
-    lerobot-train) TRAIN=("$VENV/bin/lerobot-train") ;;
+    lerobot-train)
+        TRAIN=("$VENV/bin/lerobot-train")
+        [[ "$STATE_NOISE" =~ ^0*\.?0*$ ]] || { echo "error: STATE_NOISE=$STATE_NOISE needs TRAINER=memory (lerobot-train has no option for it)" >&2; exit 2; }
+        ;;
     *) echo "error: TRAINER=$TRAINER: expected memory or lerobot-train" >&2; exit 2 ;;
 esac
 
-export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1
+export HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 ACE_STATE_NOISE="$STATE_NOISE"
 exec "${TRAIN[@]}" \
     --dataset.repo_id=ace/demos \
     --dataset.root="$DATASET" \
