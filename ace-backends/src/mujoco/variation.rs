@@ -12,14 +12,24 @@ use crate::rng::SeededRng;
 use ace_core::{Error, Result};
 
 /// `[arm.variation]` keys.
-#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct VariationConfig {
     /// Give every cube a random face colour (light enough for its dark symbol) instead of the
     /// catalogue's, so a cube's colour says nothing about its symbol.
     pub cube_colours: bool,
+    /// With `cube_colours`: the range the faces' saturation is drawn from (HSV, 0..1).
+    /// Moving it and `cube_value` away from the defaults makes colours a policy never saw in
+    /// demonstrations recorded with the defaults (the paper's unseen-colour ablation, #19).
+    pub cube_saturation: Range,
+    /// With `cube_colours`: the range the faces' brightness is drawn from (HSV value, 0..1).
+    pub cube_value: Range,
     /// Shift each channel of the table's colour by up to ± this (0..1 scale).
     pub table_rgb: f64,
+    /// Shift each channel of the table's colour by at least this (up to `table_rgb`, either
+    /// sign): `table_rgb_min = 0.25, table_rgb = 0.45` gives tables that no demonstration
+    /// recorded with `table_rgb ≤ 0.25` had.
+    pub table_rgb_min: f64,
     /// Scale the lights' diffuse and ambient intensity by a factor in [1 − light, 1 + light].
     pub light: f64,
     /// Move the cameras by up to ± this along each world axis, metres.
@@ -41,6 +51,7 @@ impl VariationConfig {
     pub fn check(&self, source: &str) -> Result<()> {
         for (key, v, max) in [
             ("table_rgb", self.table_rgb, 1.0),
+            ("table_rgb_min", self.table_rgb_min, 1.0),
             ("light", self.light, 1.0),
             ("camera_m", self.camera_m, 0.1),
             ("camera_deg", self.camera_deg, 20.0),
@@ -52,6 +63,14 @@ impl VariationConfig {
                 )));
             }
         }
+        if self.table_rgb_min > self.table_rgb {
+            return Err(Error::config(format!(
+                "{source}: [arm.variation] `table_rgb_min` ({}) must be at most `table_rgb` ({})",
+                self.table_rgb_min, self.table_rgb
+            )));
+        }
+        self.cube_saturation.check(source, "cube_saturation")?;
+        self.cube_value.check(source, "cube_value")?;
         if self.distractors > 8 {
             return Err(Error::config(format!(
                 "{source}: [arm.variation] `distractors` must be at most 8 (found {})",
@@ -59,6 +78,45 @@ impl VariationConfig {
             )));
         }
         Ok(())
+    }
+}
+
+/// `[lo, hi]`, within 0..1.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(transparent)]
+pub struct Range(pub [f64; 2]);
+
+impl Range {
+    fn check(&self, source: &str, key: &str) -> Result<()> {
+        let [lo, hi] = self.0;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 1.0) {
+            return Err(Error::config(format!(
+                "{source}: [arm.variation] `{key}` must be [lo, hi] with 0 <= lo <= hi <= 1 (found [{lo}, {hi}])"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The faces' colours of the demonstrations recorded before the ranges were keys: light
+/// (value ≥ 0.7) and pale to mid (saturation 0.15–0.7), so the dark symbol stays legible.
+const DEFAULT_SATURATION: Range = Range([0.15, 0.7]);
+const DEFAULT_VALUE: Range = Range([0.7, 1.0]);
+
+impl Default for VariationConfig {
+    fn default() -> Self {
+        VariationConfig {
+            cube_colours: false,
+            cube_saturation: DEFAULT_SATURATION,
+            cube_value: DEFAULT_VALUE,
+            table_rgb: 0.0,
+            table_rgb_min: 0.0,
+            light: 0.0,
+            camera_m: 0.0,
+            camera_deg: 0.0,
+            distractors: 0,
+            start_pose_deg: 0.0,
+        }
     }
 }
 
@@ -101,7 +159,8 @@ pub fn recolour(cfg: &VariationConfig, cubes: &mut [PlacedCube], rng: &mut Seede
         return;
     }
     for c in cubes {
-        c.spec.colour = hsv(rng.unit(), rng.range(0.15, 0.7), rng.range(0.7, 1.0));
+        let ([s0, s1], [v0, v1]) = (cfg.cube_saturation.0, cfg.cube_value.0);
+        c.spec.colour = hsv(rng.unit(), rng.range(s0, s1), rng.range(v0, v1));
     }
 }
 
@@ -155,6 +214,17 @@ pub fn distractors(
     Ok(xml)
 }
 
+/// One channel's shift of the table's colour. Without a minimum, one draw in ± `table_rgb`, as
+/// before the minimum was a key (the same seed gives the same table); with one, a magnitude in
+/// [`table_rgb_min`, `table_rgb`] and a random sign.
+fn table_shift(cfg: &VariationConfig, rng: &mut SeededRng) -> f64 {
+    if cfg.table_rgb_min == 0.0 {
+        return rng.range(-cfg.table_rgb, cfg.table_rgb);
+    }
+    let m = rng.range(cfg.table_rgb_min, cfg.table_rgb);
+    if rng.chance(0.5) { m } else { -m }
+}
+
 /// The table's colour, the lights and the cameras' poses, on the compiled model.
 pub fn apply(cfg: &VariationConfig, model: &mut MjModel, rng: &mut SeededRng) {
     if cfg.table_rgb > 0.0
@@ -162,7 +232,7 @@ pub fn apply(cfg: &VariationConfig, model: &mut MjModel, rng: &mut SeededRng) {
     {
         let rgba = &mut model.mat_rgba_mut()[id];
         for c in rgba.iter_mut().take(3) {
-            *c = (f64::from(*c) + rng.range(-cfg.table_rgb, cfg.table_rgb)).clamp(0.0, 1.0) as f32;
+            *c = (f64::from(*c) + table_shift(cfg, rng)).clamp(0.0, 1.0) as f32;
         }
     }
     if cfg.light > 0.0 {
@@ -205,6 +275,98 @@ pub fn apply(cfg: &VariationConfig, model: &mut MjModel, rng: &mut SeededRng) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn shipped(file: &str) -> VariationConfig {
+        let path = format!("{}/../configs/{file}", env!("CARGO_MANIFEST_DIR"));
+        let table: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let cfg: VariationConfig = table["arm"]["variation"].clone().try_into().unwrap();
+        cfg.check(&path).unwrap();
+        cfg
+    }
+
+    #[test]
+    fn the_unseen_looks_config_has_no_colour_or_table_of_the_demonstrations() {
+        let demos = shipped("record-sim.toml");
+        let unseen = shipped("record-sim-dp-unseen.toml");
+        assert!(demos.cube_colours && unseen.cube_colours);
+        let [dv0, _] = demos.cube_value.0;
+        let [_, uv1] = unseen.cube_value.0;
+        let [_, ds1] = demos.cube_saturation.0;
+        let [us0, _] = unseen.cube_saturation.0;
+        assert!(uv1 < dv0 && us0 > ds1, "{demos:?} vs {unseen:?}");
+        assert!(
+            unseen.table_rgb_min > demos.table_rgb,
+            "{demos:?} vs {unseen:?}"
+        );
+        // The rest of the looks as in the demonstrations' evaluation config.
+        let seen = shipped("record-sim-dp.toml");
+        assert_eq!(
+            (seen.light, seen.camera_m, seen.camera_deg, seen.distractors),
+            (
+                unseen.light,
+                unseen.camera_m,
+                unseen.camera_deg,
+                unseen.distractors
+            )
+        );
+    }
+
+    #[test]
+    fn held_out_colour_ranges_are_kept_and_checked() {
+        let cfg = VariationConfig {
+            cube_colours: true,
+            cube_saturation: Range([0.8, 1.0]),
+            cube_value: Range([0.35, 0.6]),
+            table_rgb: 0.45,
+            table_rgb_min: 0.25,
+            ..VariationConfig::default()
+        };
+        cfg.check("x.toml").unwrap();
+        let cube = PlacedCube {
+            spec: crate::mujoco::scene::CubeSpec {
+                id: "cube_7".into(),
+                symbol: "7".into(),
+                kind: "digit",
+                colour: [255, 255, 255],
+            },
+            xy: [0.2, 0.0],
+            yaw: 0.0,
+        };
+        let mut cubes = vec![cube; 200];
+        let mut stream = rng(3);
+        recolour(&cfg, &mut cubes, &mut stream);
+        for c in &cubes {
+            let [r, g, b] = c.spec.colour;
+            let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+            let v = f64::from(max) / 255.0;
+            let s = f64::from(max - min) / f64::from(max);
+            assert!((0.35 - 0.01..=0.6 + 0.01).contains(&v), "value {v}");
+            assert!((0.8 - 0.01..=1.0).contains(&s), "saturation {s}");
+            let shift = table_shift(&cfg, &mut stream).abs();
+            assert!((0.25..=0.45).contains(&shift), "table shift {shift}");
+        }
+        // Without a minimum the table takes one draw per channel, as before the key existed.
+        let plain = VariationConfig {
+            table_rgb: 0.15,
+            ..VariationConfig::default()
+        };
+        let (mut a, mut b) = (rng(9), rng(9));
+        assert_eq!(table_shift(&plain, &mut a), b.range(-0.15, 0.15));
+        assert_eq!(a.unit(), b.unit(), "the same stream afterwards");
+        let bad = VariationConfig {
+            cube_value: Range([0.9, 0.2]),
+            ..VariationConfig::default()
+        };
+        let e = bad.check("x.toml").unwrap_err().to_string();
+        assert!(e.contains("cube_value") && e.contains("x.toml"), "{e}");
+        let bad = VariationConfig {
+            table_rgb: 0.1,
+            table_rgb_min: 0.2,
+            ..VariationConfig::default()
+        };
+        let e = bad.check("x.toml").unwrap_err().to_string();
+        assert!(e.contains("table_rgb_min"), "{e}");
+    }
 
     #[test]
     fn start_pose_is_the_rest_pose_unless_asked_and_then_near_it() {
