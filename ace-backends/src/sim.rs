@@ -49,6 +49,9 @@ pub struct SimTruth {
     pub objects: Vec<TruthObject>,
     /// Zones.
     pub zones: Vec<TruthZone>,
+    /// The point between the gripper's jaws, world frame, metres (`None` where a world has no
+    /// gripper): how close a policy's approach comes to its object.
+    pub grasp_point: Option<[f64; 3]>,
 }
 
 impl SimTruth {

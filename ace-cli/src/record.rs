@@ -123,6 +123,12 @@ pub(crate) struct AttemptLabel {
     pub(crate) frames: u64,
     /// Whether the object was ever between the jaws (simulation; checked each chunk).
     pub(crate) grasped: Option<bool>,
+    /// How far the point between the jaws started from the object's centre, mm (simulation).
+    pub(crate) gripper_start_mm: Option<f64>,
+    /// The closest it came, mm (simulation; checked each frame): next to `gripper_start_mm` it
+    /// tells an approach that misses (small but above a grasp's ~10 mm) from one that never
+    /// starts (close to the start).
+    pub(crate) gripper_closest_mm: Option<f64>,
     /// Why it failed, when it did.
     pub(crate) why: Option<String>,
     /// The `--action-noise` the arm executed under, degrees (simulation).
@@ -138,11 +144,28 @@ struct Summary {
     attempts: u64,
     /// Attempts whose object was ever grasped (the policy's grasp success).
     grasped: u64,
+    /// The median over attempts of how close the jaws came to their object, mm (simulation).
+    median_gripper_closest_mm: Option<f64>,
     failed: u64,
     dropped: u64,
     fps: u32,
     interrupted: bool,
     wall_s: f64,
+}
+
+/// The distance from the point between the jaws to `object`'s centre, mm, when the world knows
+/// both.
+fn gripper_distance_mm(truth: &ace_backends::sim::SimTruth, object: &str) -> Option<f64> {
+    let g = truth.grasp_point?;
+    let o = truth.object(object)?.position;
+    Some(((g[0] - o[0]).powi(2) + (g[1] - o[1]).powi(2) + (g[2] - o[2]).powi(2)).sqrt() * 1e3)
+}
+
+/// The median (the mean of the middle two for an even count), `None` for no values.
+fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    (n > 0).then(|| (v[(n - 1) / 2] + v[n / 2]) / 2.0)
 }
 
 /// How far from the target an object may end and still count as placed, metres.
@@ -284,6 +307,7 @@ pub(crate) async fn record(args: RecordArgs, registry: Registry) -> anyhow::Resu
     let mut writer: Option<DatasetWriter> = None;
     let (mut attempts, mut failed, mut dropped, mut frames) = (0u64, 0u64, 0u64, 0u64);
     let mut grasped = 0u64;
+    let mut closest = Vec::new();
     let mut fps = 0;
     while writer.as_ref().map_or(0, |w| w.episodes()) < args.episodes
         && attempts < max_attempts
@@ -321,6 +345,7 @@ pub(crate) async fn record(args: RecordArgs, registry: Registry) -> anyhow::Resu
         let ok = label.success == Some(true);
         failed += u64::from(!ok);
         grasped += u64::from(label.grasped == Some(true));
+        closest.extend(label.gripper_closest_mm);
         // An attempt that ended before its first frame (no free spot) has nothing to keep.
         if (ok || args.keep_failed) && w.pending_frames() > 0 {
             let saved = w.save_episode()?;
@@ -356,6 +381,7 @@ pub(crate) async fn record(args: RecordArgs, registry: Registry) -> anyhow::Resu
         frames,
         attempts,
         grasped,
+        median_gripper_closest_mm: median(&mut closest),
         failed,
         dropped,
         fps,
@@ -467,6 +493,8 @@ impl SimEpisode<'_> {
             final_xy: None,
             frames: 0,
             grasped: Some(false),
+            gripper_start_mm: None,
+            gripper_closest_mm: None,
             why: None,
             action_noise_deg: self.noise_deg,
         };
@@ -497,6 +525,8 @@ impl SimEpisode<'_> {
         let (mut ticks, mut executed, mut lost) = (0u32, 0usize, 0u32);
         let mut held = false;
         let mut why = None;
+        let gripper_start = gripper_distance_mm(&self.world.truth().await?, &object.id);
+        let mut gripper_closest = gripper_start;
         'episode: loop {
             let joints = s.arm.observe().await?;
             let chunk = s
@@ -531,6 +561,9 @@ impl SimEpisode<'_> {
                 add_frame(writer, &frame, &state, &mask, &sent, self.task)?;
                 ticks += 1;
                 frame = s.camera.capture().await?;
+                if let Some(d) = gripper_distance_mm(&self.world.truth().await?, &object.id) {
+                    gripper_closest = Some(gripper_closest.map_or(d, |c| c.min(d)));
+                }
                 // As the engine does: the last mask stands while the object is hidden (the arm
                 // covers it), up to `lost_frames` in a row.
                 match s.tracker.step(&frame).await? {
@@ -586,6 +619,8 @@ impl SimEpisode<'_> {
             final_xy,
             frames: writer.pending_frames() as u64,
             grasped: Some(held),
+            gripper_start_mm: gripper_start,
+            gripper_closest_mm: gripper_closest,
             why,
             ..base
         })

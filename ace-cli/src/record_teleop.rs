@@ -139,6 +139,8 @@ pub(crate) async fn record(
                     final_xy: None,
                     frames: saved.frames,
                     grasped: None,
+                    gripper_start_mm: None,
+                    gripper_closest_mm: None,
                     why: None,
                     action_noise_deg: None,
                 },

@@ -65,6 +65,7 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
     assert_eq!(s["episodes"], 2, "{s}");
     assert_eq!(s["fps"], 30, "{s}");
     assert!(s["wall_s"].is_f64(), "{s}");
+    assert!(s["median_gripper_closest_mm"].is_f64(), "{s}");
 
     // Every saved episode is one the ground truth calls placed, and says where.
     let saved: Vec<_> = labels(&out)
@@ -78,6 +79,12 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         let d = (t[0].as_f64().unwrap() - f[0].as_f64().unwrap())
             .hypot(t[1].as_f64().unwrap() - f[1].as_f64().unwrap());
         assert!(d <= 0.015, "{l}");
+        // The expert centres the cube between the jaws (about 1 mm off), from a start well away.
+        let (start, closest) = (
+            l["gripper_start_mm"].as_f64().unwrap(),
+            l["gripper_closest_mm"].as_f64().unwrap(),
+        );
+        assert!(closest < 10.0 && start > 100.0, "{l}");
     }
 
     // The dataset: SO-101 names, the two images at the camera's size, and the frames make sense:

@@ -646,7 +646,11 @@ impl World {
                 }
             }
         }
-        SimTruth { objects, zones }
+        SimTruth {
+            objects,
+            zones,
+            grasp_point: Some(self.data.site_xpos()[self.grasp_site]),
+        }
     }
 }
 

@@ -161,6 +161,7 @@ mod tests {
         SimTruth {
             objects: vec![cube("2", 0.14, two_at), cube("7", 0.14, 0.14)],
             zones: vec![area("left_area", -0.14), area("right_area", 0.14)],
+            grasp_point: None,
         }
     }
 
