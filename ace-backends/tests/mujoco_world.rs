@@ -175,6 +175,42 @@ async fn the_arm_starts_near_the_rest_pose_when_asked() {
     assert_ne!(start(4, 15.0).await.0, moved, "another seed, another pose");
 }
 
+/// The unseen-looks ablation's premise (#19): `configs/record-sim-dp-unseen.toml` changes the
+/// colours and nothing else of a seed's scene. The layout, the camera's pose, the depth and the
+/// segmentation (so every mask) are the evaluation config's; the pixels are not.
+#[tokio::test]
+async fn unseen_looks_change_the_colours_and_keep_the_scene() {
+    async fn capture(file: &str) -> (ace_core::Frame, Vec<[f64; 3]>) {
+        let path = format!("{}/../configs/{file}", env!("CARGO_MANIFEST_DIR"));
+        let table: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let mut arm = toml::Table::new();
+        for key in ["layout", "variation"] {
+            arm.insert(key.into(), table["arm"][key].clone());
+        }
+        let mut camera = table["camera"].as_table().unwrap().clone();
+        camera.remove("kind");
+        let mut s = sim(7_000_049, arm, camera);
+        s.arm.connect().await.unwrap();
+        let frame = s.camera.capture().await.unwrap();
+        let truth = s.world.truth().await.unwrap();
+        (frame, truth.objects.iter().map(|o| o.position).collect())
+    }
+    let (seen, seen_cubes) = capture("record-sim-dp.toml").await;
+    let (unseen, unseen_cubes) = capture("record-sim-dp-unseen.toml").await;
+    assert_eq!(seen_cubes, unseen_cubes, "the same layout");
+    assert_eq!(seen.extrinsics, unseen.extrinsics, "the same camera pose");
+    assert!(seen.segmentation.is_some());
+    assert!(seen.segmentation == unseen.segmentation, "the same masks");
+    assert!(seen.depth == unseen.depth, "the same depth");
+    let (a, b) = (seen.rgb.unwrap(), unseen.rgb.unwrap());
+    let changed = a.pixels().zip(b.pixels()).filter(|(p, q)| p != q).count();
+    assert!(
+        changed * 2 > a.pixels().len(),
+        "most pixels change colour ({changed} of {})",
+        a.pixels().len()
+    );
+}
+
 #[tokio::test]
 async fn the_same_seed_gives_the_same_trajectory() {
     async fn trace(seed: u64) -> Vec<f64> {

@@ -214,15 +214,17 @@ pub fn distractors(
     Ok(xml)
 }
 
-/// One channel's shift of the table's colour. Without a minimum, one draw in ± `table_rgb`, as
-/// before the minimum was a key (the same seed gives the same table); with one, a magnitude in
-/// [`table_rgb_min`, `table_rgb`] and a random sign.
+/// One channel's shift of the table's colour: one draw either way, so that the lights and the
+/// cameras after it are drawn as without a minimum (a config that changes only the looks keeps
+/// each seed's camera pose and light). Without a minimum, uniform in ± `table_rgb`, as before the
+/// minimum was a key (the same seed gives the same table); with one, a magnitude in
+/// [`table_rgb_min`, `table_rgb`] and either sign.
 fn table_shift(cfg: &VariationConfig, rng: &mut SeededRng) -> f64 {
     if cfg.table_rgb_min == 0.0 {
         return rng.range(-cfg.table_rgb, cfg.table_rgb);
     }
-    let m = rng.range(cfg.table_rgb_min, cfg.table_rgb);
-    if rng.chance(0.5) { m } else { -m }
+    let u = rng.range(-1.0, 1.0);
+    u.signum() * (cfg.table_rgb_min + u.abs() * (cfg.table_rgb - cfg.table_rgb_min))
 }
 
 /// The table's colour, the lights and the cameras' poses, on the compiled model.
@@ -345,14 +347,21 @@ mod tests {
             let shift = table_shift(&cfg, &mut stream).abs();
             assert!((0.25..=0.45).contains(&shift), "table shift {shift}");
         }
-        // Without a minimum the table takes one draw per channel, as before the key existed.
+        // Without a minimum the table takes one draw per channel, as before the key existed;
+        // with one, one draw too, so the lights and cameras after it do not move.
         let plain = VariationConfig {
             table_rgb: 0.15,
             ..VariationConfig::default()
         };
-        let (mut a, mut b) = (rng(9), rng(9));
+        let (mut a, mut b, mut c) = (rng(9), rng(9), rng(9));
         assert_eq!(table_shift(&plain, &mut a), b.range(-0.15, 0.15));
-        assert_eq!(a.unit(), b.unit(), "the same stream afterwards");
+        table_shift(&cfg, &mut c);
+        let next = b.unit();
+        assert_eq!(
+            (a.unit(), c.unit()),
+            (next, next),
+            "the same stream afterwards"
+        );
         let bad = VariationConfig {
             cube_value: Range([0.9, 0.2]),
             ..VariationConfig::default()
