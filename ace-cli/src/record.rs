@@ -525,7 +525,8 @@ impl SimEpisode<'_> {
         let (mut ticks, mut executed, mut lost) = (0u32, 0usize, 0u32);
         let mut held = false;
         let mut why = None;
-        let gripper_start = gripper_distance_mm(&self.world.truth().await?, &object.id);
+        // Nothing has moved since `truth` was read.
+        let gripper_start = gripper_distance_mm(&truth, &object.id);
         let mut gripper_closest = gripper_start;
         'episode: loop {
             let joints = s.arm.observe().await?;
