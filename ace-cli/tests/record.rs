@@ -160,6 +160,7 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
             ("SAVE_FREQ", "2"),
             ("ACE_CHECK_FRAMES", "16"),
             ("STATE_NOISE", "2.5"),
+            ("AMP", "true"),
         ])
         .output()
         .unwrap();
@@ -179,6 +180,8 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         serde_json::from_str(&std::fs::read_to_string(run.join("ace_training.json")).unwrap())
             .unwrap();
     assert_eq!(training["state_noise"], 2.5, "{training}");
+    // LeRobot's own mixed-precision flag: on a CPU its autocast type, bfloat16.
+    assert_eq!(training["autocast"], "torch.bfloat16", "{training}");
     let model = run.join("checkpoints/last/pretrained_model");
     let config: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
@@ -193,6 +196,7 @@ fn simulated_demonstrations_are_a_dataset_lerobot_reads() {
         "{config}"
     );
     assert_eq!(config["resize_shape"], serde_json::json!([72, 96]));
+    assert_eq!(config["use_amp"], true, "{config}");
     assert!(
         std::fs::read_to_string(run.join("train_log.jsonl"))
             .unwrap()

@@ -1,12 +1,13 @@
 """Where a training step's time goes: LeRobot's loader, the in-memory frames, the model.
 
-    .lerobot-venv/bin/python tools/lerobot/time_data_path.py DATASET [--batches 5] [--rounds 2]
+    .lerobot-venv/bin/python tools/lerobot/time_data_path.py DATASET [--batches 5] [--rounds 2] [--amp]
 
 Builds the policy `tools/lerobot/train_mask_policy.sh` trains by default (mask-only, one
 observation step, 72×96, batch 64) and times, in alternating rounds: one batch from LeRobot's
 own `DataLoader` over `LeRobotDataset` (`lerobot-train`'s data path: EpisodeAwareSampler,
 num_workers 0), one batch from `train_in_memory.InMemoryFrames`, and one training step of the
-model (forward, backward, clip, Adam). Prints one JSON object: medians in seconds.
+model (forward, backward, clip, Adam; with `--amp` the forward pass under bfloat16 autocast, as
+`train_in_memory.py` runs it with `--policy.use_amp=true`). Prints one JSON object: medians in seconds.
 """
 
 import argparse
@@ -36,6 +37,7 @@ def main():
     ap.add_argument("--batches", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--amp", action="store_true")
     a = ap.parse_args()
 
     probe = LeRobotDataset("ace/demos", root=a.dataset)
@@ -83,7 +85,8 @@ def main():
             batch = pre({**frames.batch(idx), "task": [task] * len(idx)})
 
             def step():
-                loss, _ = policy.forward(batch)
+                with torch.autocast(device_type="cpu", dtype=torch.bfloat16, enabled=a.amp):
+                    loss, _ = policy.forward(batch)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
                 opt.step()
@@ -92,6 +95,7 @@ def main():
             model.append(timed(step)[0])
     print(json.dumps({
         "batch_size": a.batch_size,
+        "autocast": "bf16" if a.amp else None,
         "batches": len(model),
         "threads": torch.get_num_threads(),
         "lerobot_loader_s": round(statistics.median(lerobot), 4),

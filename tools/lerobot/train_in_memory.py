@@ -22,6 +22,11 @@ and the actions stay the expert's. LeRobot has no option for it. Why: a policy t
 joint angles can predict an approach from them alone and ignore its mask (the copycat shortcut,
 docs/benchmarks.md), and from a perturbed state the expert's own next targets lead back to its
 path. OUT/ace_training.json records the value.
+With `--policy.use_amp=true` (LeRobot's own flag) the forward pass runs under torch's autocast
+in the device's default type, as `lerobot-train` does it: bfloat16 on a CPU (no loss scaling),
+float16 with a gradient scaler on CUDA; the weights, gradients, optimiser and checkpoint stay
+float32. Why: on a CPU with AVX-512 BF16 the convolutions run faster in it, so an hour of
+training buys more steps (docs/benchmarks.md measures the step and the loss against float32).
 With ACE_CHECK_FRAMES=N it first compares N samples (episode starts and ends among them, where
 the padding rule matters) with `LeRobotDataset.__getitem__`, and stops on any difference.
 """
@@ -169,10 +174,16 @@ def train(cfg: TrainPipelineConfig):
             for i in range(0, len(order) - cfg.batch_size + 1, cfg.batch_size):
                 yield order[i : i + cfg.batch_size]
 
+    amp = bool(cfg.policy.use_amp)
+    device_type = torch.device(cfg.policy.device).type
+    amp_dtype = torch.get_autocast_dtype(device_type)
+    scaler = torch.amp.GradScaler(device_type, enabled=amp and amp_dtype == torch.float16)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = open(out / "train_log.jsonl", "a")
-    (out / "ace_training.json").write_text(json.dumps({"trainer": "memory", "state_noise": state_noise}) + "\n")
+    (out / "ace_training.json").write_text(
+        json.dumps({"trainer": "memory", "state_noise": state_noise, "autocast": str(amp_dtype) if amp else None}) + "\n"
+    )
     # Its own generator: the noise does not shift the draws of the sampler or the policy.
     noise = torch.Generator().manual_seed(cfg.seed if cfg.seed is not None else 0)
     task = dataset.meta.tasks.index[0] if len(dataset.meta.tasks) else ""
@@ -187,10 +198,13 @@ def train(cfg: TrainPipelineConfig):
             batch["observation.state"] = state + state_noise * torch.randn(state.shape, generator=noise)
         batch["task"] = [task] * len(idx)
         batch = preprocessor(batch)
-        loss, _ = policy.forward(batch)
-        loss.backward()
+        with torch.autocast(device_type=device_type, dtype=amp_dtype, enabled=amp):
+            loss, _ = policy.forward(batch)
+        scaler.scale(loss).backward()
+        scaler.unscale_(optimizer)
         grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer.grad_clip_norm)
-        optimizer.step()
+        scaler.step(optimizer)
+        scaler.update()
         optimizer.zero_grad()
         if lr_scheduler is not None:
             lr_scheduler.step()

@@ -16,6 +16,8 @@
 #        imagenet: LeRobot's default, ImageNet's, which only fits ImageNet-pretrained encoders),
 #        STATE_NOISE (0: the standard deviation of Gaussian noise added to each training batch's
 #        observation.state, in its units: degrees, gripper 0-100; only TRAINER=memory),
+#        AMP (false; true: the forward pass in bfloat16 under torch's autocast, LeRobot's
+#        `--policy.use_amp`; the weights and checkpoint stay float32),
 #        INIT_FROM (a checkpoint's pretrained_model directory: fine-tune its weights, through
 #        LeRobot's `--policy.path`, instead of starting from scratch; the shape keys above
 #        must match it)
@@ -45,6 +47,7 @@ WORKERS="${WORKERS:-0}"
 TRAINER="${TRAINER:-memory}"
 IMAGE_STATS="${IMAGE_STATS:-dataset}"
 STATE_NOISE="${STATE_NOISE:-0}"
+AMP="${AMP:-false}"
 HORIZON=16
 N_ACTION=8
 VENV="$REPO_ROOT/.lerobot-venv"
@@ -83,6 +86,7 @@ case "$IMAGE_STATS" in
     imagenet) USE_IMAGENET_STATS=true ;;
     *) echo "error: IMAGE_STATS=$IMAGE_STATS: expected dataset or imagenet" >&2; exit 2 ;;
 esac
+[[ "$AMP" == true || "$AMP" == false ]] || { echo "error: AMP=$AMP: expected true or false" >&2; exit 2; }
 RESIZE_ARGS=()
 [[ "$RESIZE" == none ]] || RESIZE_ARGS=(--policy.resize_shape="$RESIZE")
 
@@ -106,6 +110,7 @@ exec "${TRAIN[@]}" \
     --policy.input_features="$INPUTS" \
     --policy.pretrained_backbone_weights=null \
     --policy.use_group_norm=true \
+    --policy.use_amp="$AMP" \
     --policy.down_dims="$DOWN_DIMS" \
     "${RESIZE_ARGS[@]}" \
     --policy.horizon="$HORIZON" \
